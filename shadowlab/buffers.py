@@ -1,0 +1,232 @@
+"""The two passes: the light's shadow map and the camera's G-buffer.
+
+``render_shadow_map(scene)`` rasterizes the scene from the light (depth only, keeping the
+second-nearest depth too); ``render_gbuffer(scene)`` rasterizes it from the camera and
+interpolates the surface attributes at every pixel centre (``interpolate``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from .errors import ParameterError, ResourceError
+from .raster import rasterize
+from .scene import Scene, available_memory_bytes, scene_memory_bytes
+
+LIGHT_TYPE_CODES = {"spot": 0, "directional": 1, "point": 2}
+# Refuse a render whose buffers would need more than this fraction of the available memory.
+MEMORY_FRACTION = 0.8
+
+
+@dataclass
+class ShadowMap:
+    """The light pass. Depth arrays are (F, R, R) float32, F = 1 (spot, directional) or 6
+    (point light cube faces, GL order +X -X +Y -Y +Z -Z); row 0 is the top of each face's view.
+
+    depth: window depth in [0, 1] of the nearest surface, 1.0 where nothing was drawn.
+    second_depth: window depth of the second-nearest surface, 1.0 where fewer than two.
+    linear_depth: distance along the light's view axis (world units) of the nearest surface, +inf if none.
+    light_view: (F, 4, 4) view_from_world of each face; light_proj: (4, 4) clip_from_view.
+    """
+
+    depth: np.ndarray
+    second_depth: np.ndarray
+    linear_depth: np.ndarray
+    triangle_id: np.ndarray
+    light_view: np.ndarray
+    light_proj: np.ndarray
+    light_type: str
+    near: float
+    far: float
+    position: np.ndarray
+    size: float
+    angular_size_deg: float
+    open_casters: tuple = ()
+
+    @property
+    def resolution(self) -> int:
+        return self.depth.shape[-1]
+
+    @property
+    def faces(self) -> int:
+        return self.depth.shape[0]
+
+    @property
+    def light_clip_from_world(self) -> np.ndarray:
+        """(F, 4, 4) light_proj @ light_view."""
+        return np.einsum("ij,fjk->fik", self.light_proj, self.light_view)
+
+    @property
+    def texel_world_size(self) -> float:
+        """World-space width of one texel: at unit distance for perspective lights
+        (multiply by the distance), absolute for directional lights."""
+        return 2.0 / (self.light_proj[0, 0] * self.resolution)
+
+
+@dataclass
+class GBuffer:
+    """The camera pass; every array (H, W[, 3]) with row 0 at the top of the image.
+
+    position: float32 world-space position at the pixel centre (0 on background).
+    normal: float32 unit shading normal (interpolated vertex normals), world space, facing the camera.
+    geometric_normal: float32 unit face normal, world space, facing the camera.
+    albedo: float32 linear RGB. depth: float32 window depth (1.0 on background).
+    linear_depth: float32 distance along the camera's view axis, world units (+inf on background).
+    triangle_id: int32 index into ``scene.triangles()``; mesh_id: int32 index into
+    ``scene.meshes``; both -1 on background. mask: bool, True where a surface was drawn.
+    """
+
+    position: np.ndarray
+    normal: np.ndarray
+    geometric_normal: np.ndarray
+    albedo: np.ndarray
+    depth: np.ndarray
+    linear_depth: np.ndarray
+    triangle_id: np.ndarray
+    mesh_id: np.ndarray
+    mask: np.ndarray
+    eye: np.ndarray
+    view_from_world: np.ndarray
+    clip_from_view: np.ndarray
+
+    @property
+    def shape(self):
+        return self.depth.shape
+
+
+def check_memory(width, height, resolution, faces):
+    """Raise ResourceError before allocating buffers that would not fit in memory."""
+    need = scene_memory_bytes(width, height, resolution, faces)
+    have = available_memory_bytes()
+    if need > MEMORY_FRACTION * have:
+        raise ResourceError(
+            f"buffers for a {width}x{height} image and {faces} x {resolution}^2 shadow map need "
+            f"{need / 2**30:.1f} GiB, more than {MEMORY_FRACTION:.0%} of the {have / 2**30:.1f} GiB available")
+
+
+def render_shadow_map(scene: Scene) -> ShadowMap:
+    """Rasterize the scene from the light: depth, second depth and linear depth per texel."""
+    light = scene.light
+    check_memory(scene.camera.width, scene.camera.height, light.resolution, light.faces)
+    views = light.view_from_world
+    proj = light.clip_from_view
+    tris = scene.triangles()
+    results = [rasterize(tris, view, proj, light.resolution, light.resolution) for view in views]
+    # Casters: meshes seen first where something lies behind them (the second-depth premise).
+    caster_ids = set()
+    mesh_of_triangle = scene.triangle_mesh_id()
+    for r in results:
+        behind = (r.second_depth < 1.0) & (r.triangle_id >= 0)
+        caster_ids.update(np.unique(mesh_of_triangle[r.triangle_id[behind]]).tolist())
+    open_casters = tuple(scene.meshes[i].name for i in sorted(caster_ids) if not scene.meshes[i].watertight)
+    return ShadowMap(
+        depth=np.stack([r.depth for r in results]),
+        second_depth=np.stack([r.second_depth for r in results]),
+        linear_depth=np.stack([r.linear_depth for r in results]),
+        triangle_id=np.stack([r.triangle_id for r in results]),
+        light_view=views, light_proj=proj, light_type=light.type, near=light.near, far=light.far,
+        position=np.asarray(light.position, dtype=np.float64), size=light.size,
+        angular_size_deg=light.angular_size_deg, open_casters=open_casters)
+
+
+@njit(cache=True, parallel=True)
+def _interpolate_kernel(tri_id, triangles, corner_normals, clip_from_world, eye, width, height,
+                        position, normal, geometric_normal):
+    """Perspective-correct attributes of the visible triangle at each pixel centre.
+
+    The barycentrics come from the clip-space vertices directly (homogeneous 2D
+    rasterization): the point of the triangle whose projection is the pixel centre.
+    """
+    for row in prange(height):
+        y_ndc = 1.0 - 2.0 * (row + 0.5) / height
+        for col in range(width):
+            t = tri_id[row, col]
+            if t < 0:
+                continue
+            x_ndc = 2.0 * (col + 0.5) / width - 1.0
+            a = np.empty(3)
+            c = np.empty(3)
+            for i in range(3):
+                px, py, pz = triangles[t, i, 0], triangles[t, i, 1], triangles[t, i, 2]
+                cx = clip_from_world[0, 0] * px + clip_from_world[0, 1] * py + clip_from_world[0, 2] * pz + clip_from_world[0, 3]
+                cy = clip_from_world[1, 0] * px + clip_from_world[1, 1] * py + clip_from_world[1, 2] * pz + clip_from_world[1, 3]
+                cw = clip_from_world[3, 0] * px + clip_from_world[3, 1] * py + clip_from_world[3, 2] * pz + clip_from_world[3, 3]
+                a[i] = cx - x_ndc * cw
+                c[i] = cy - y_ndc * cw
+            # b is orthogonal to a and c: sum b_i (x_i - x w_i) = sum b_i (y_i - y w_i) = 0.
+            b0 = a[1] * c[2] - a[2] * c[1]
+            b1 = a[2] * c[0] - a[0] * c[2]
+            b2 = a[0] * c[1] - a[1] * c[0]
+            total = b0 + b1 + b2
+            if total == 0.0:
+                b0, b1, b2 = 1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0
+            else:
+                b0, b1, b2 = b0 / total, b1 / total, b2 / total
+            e1 = triangles[t, 1] - triangles[t, 0]
+            e2 = triangles[t, 2] - triangles[t, 0]
+            gn = np.cross(e1, e2)
+            p = b0 * triangles[t, 0] + b1 * triangles[t, 1] + b2 * triangles[t, 2]
+            sn = b0 * corner_normals[t, 0] + b1 * corner_normals[t, 1] + b2 * corner_normals[t, 2]
+            gl = np.sqrt(gn[0] ** 2 + gn[1] ** 2 + gn[2] ** 2)
+            sl = np.sqrt(sn[0] ** 2 + sn[1] ** 2 + sn[2] ** 2)
+            gn = gn / gl if gl > 0 else gn
+            sn = sn / sl if sl > 0 else gn
+            # Two-sided surfaces: the side the camera sees is the front.
+            to_eye = eye - p
+            if gn[0] * to_eye[0] + gn[1] * to_eye[1] + gn[2] * to_eye[2] < 0.0:
+                gn = -gn
+                sn = -sn
+            for k in range(3):
+                position[row, col, k] = p[k]
+                normal[row, col, k] = sn[k]
+                geometric_normal[row, col, k] = gn[k]
+
+
+def interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_from_view):
+    """World position, shading normal and geometric normal at each pixel centre.
+
+    Args:
+        triangle_id: (H, W) int32 from :func:`shadowlab.raster.rasterize` (-1 = background).
+        triangles: (T, 3, 3) world-space triangle soup; corner_normals: (T, 3, 3) unit normals.
+        view_from_world, clip_from_view: the camera's matrices (the eye is the view origin).
+    Returns:
+        (position, normal, geometric_normal), each (H, W, 3) float32; zeros on background.
+    """
+    height, width = triangle_id.shape
+    tris = np.ascontiguousarray(triangles, dtype=np.float64)
+    normals = np.ascontiguousarray(corner_normals, dtype=np.float64)
+    if normals.shape != tris.shape:
+        raise ParameterError(f"corner_normals shape {normals.shape} does not match triangles {tris.shape}")
+    clip_from_world = np.asarray(clip_from_view, dtype=np.float64) @ np.asarray(view_from_world, dtype=np.float64)
+    eye = np.linalg.inv(np.asarray(view_from_world, dtype=np.float64))[:3, 3].copy()
+    position = np.zeros((height, width, 3), dtype=np.float32)
+    normal = np.zeros((height, width, 3), dtype=np.float32)
+    geometric_normal = np.zeros((height, width, 3), dtype=np.float32)
+    if tris.shape[0]:
+        _interpolate_kernel(np.ascontiguousarray(triangle_id, dtype=np.int32), tris, normals, clip_from_world,
+                            eye, width, height, position, normal, geometric_normal)
+    return position, normal, geometric_normal
+
+
+def render_gbuffer(scene: Scene) -> GBuffer:
+    """Rasterize the scene from the camera and fill every G-buffer channel."""
+    cam = scene.camera
+    check_memory(cam.width, cam.height, scene.light.resolution, scene.light.faces)
+    view, proj = cam.view_from_world, cam.clip_from_view
+    tris = scene.triangles()
+    raster = rasterize(tris, view, proj, cam.width, cam.height)
+    position, normal, geometric_normal = interpolate(raster.triangle_id, tris, scene.corner_normals(), view, proj)
+    mask = raster.triangle_id >= 0
+    mesh_of_triangle = scene.triangle_mesh_id()
+    mesh_id = np.where(mask, mesh_of_triangle[np.maximum(raster.triangle_id, 0)] if len(tris) else -1, -1)
+    mesh_id = mesh_id.astype(np.int32)
+    albedos = scene.albedos()
+    albedo = np.zeros((cam.height, cam.width, 3), dtype=np.float32)
+    if len(albedos):
+        albedo[mask] = albedos[mesh_id[mask]]
+    return GBuffer(position=position, normal=normal, geometric_normal=geometric_normal, albedo=albedo,
+                   depth=raster.depth, linear_depth=raster.linear_depth, triangle_id=raster.triangle_id,
+                   mesh_id=mesh_id, mask=mask, eye=np.asarray(cam.eye, dtype=np.float64),
+                   view_from_world=view, clip_from_view=proj)

@@ -1,0 +1,182 @@
+"""Light-space lookups shared by every visibility technique (Numba device functions).
+
+A world point P is projected into the shadow map as (face, u, v, depth): ``u`` grows with
+columns and ``v`` with rows (row 0 at the top of the face's view), both in texel units with
+texel centres at +0.5; ``depth`` is the window depth of P in that face. Spot and
+directional lights have one face; a point light has six (GL order +X -X +Y -Y +Z -Z) and
+P goes to the face of the major axis of P - light, ties resolved towards the lower face.
+
+A lookup outside a spot or directional map is "outside": lit, and not a blocker. A point
+light's lookup that leaves a face continues on the neighbouring face (the texel position
+becomes a direction, which selects the face it falls in), so filters cross cube edges.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+SPOT, DIRECTIONAL, POINT = 0, 1, 2
+
+
+@njit(cache=True, inline="always")
+def transform_point(m, x, y, z):
+    """(m @ [x, y, z, 1])[:3] and the w row, for a 4x4 matrix ``m``."""
+    return (m[0, 0] * x + m[0, 1] * y + m[0, 2] * z + m[0, 3],
+            m[1, 0] * x + m[1, 1] * y + m[1, 2] * z + m[1, 3],
+            m[2, 0] * x + m[2, 1] * y + m[2, 2] * z + m[2, 3])
+
+
+@njit(cache=True)
+def cube_face_of(dx, dy, dz):
+    """GL cube face index of direction (dx, dy, dz): the face of its major axis."""
+    ax, ay, az = abs(dx), abs(dy), abs(dz)
+    if ax >= ay and ax >= az:
+        return 0 if dx >= 0.0 else 1
+    if ay >= az:
+        return 2 if dy >= 0.0 else 3
+    return 4 if dz >= 0.0 else 5
+
+
+@njit(cache=True)
+def face_of_point(ltype, light_pos, x, y, z):
+    """The shadow-map face that sees world point (x, y, z)."""
+    if ltype != POINT:
+        return 0
+    return cube_face_of(x - light_pos[0], y - light_pos[1], z - light_pos[2])
+
+
+@njit(cache=True)
+def project_in_face(views, proj, face, resolution, x, y, z):
+    """(u, v, window depth, linear depth, ok) of world point (x, y, z) in ``face``.
+
+    ok is False when the point is not in front of the face's camera. Linear depth is the
+    distance along the face's view axis (-z_view) in world units.
+    """
+    vx, vy, vz = transform_point(views[face], x, y, z)
+    cx = proj[0, 0] * vx + proj[0, 1] * vy + proj[0, 2] * vz + proj[0, 3]
+    cy = proj[1, 0] * vx + proj[1, 1] * vy + proj[1, 2] * vz + proj[1, 3]
+    cz = proj[2, 0] * vx + proj[2, 1] * vy + proj[2, 2] * vz + proj[2, 3]
+    cw = proj[3, 0] * vx + proj[3, 1] * vy + proj[3, 2] * vz + proj[3, 3]
+    if cw <= 0.0:
+        return 0.0, 0.0, 0.0, -vz, False
+    u = (cx / cw + 1.0) * 0.5 * resolution
+    v = (1.0 - cy / cw) * 0.5 * resolution
+    return u, v, 0.5 * cz / cw + 0.5, -vz, True
+
+
+@njit(cache=True)
+def in_depth_range(depth):
+    """True where a window depth lies inside the light frustum's [near, far] slab."""
+    return 0.0 <= depth <= 1.0
+
+
+@njit(cache=True)
+def texel_ray(views_inv, proj, ltype, face, resolution, u, v):
+    """World-space ray (origin, direction) of the light through map position (u, v) of ``face``."""
+    x_ndc = 2.0 * u / resolution - 1.0
+    y_ndc = 1.0 - 2.0 * v / resolution
+    m = views_inv[face]
+    if ltype == DIRECTIONAL:
+        # glOrtho: view-space x = (x_ndc - m03) / m00; rays run along -Z of view space.
+        vx = (x_ndc - proj[0, 3]) / proj[0, 0]
+        vy = (y_ndc - proj[1, 3]) / proj[1, 1]
+        ox, oy, oz = transform_point(m, vx, vy, 0.0)
+        return ox, oy, oz, -m[0, 2], -m[1, 2], -m[2, 2]
+    vx = x_ndc / proj[0, 0]
+    vy = y_ndc / proj[1, 1]
+    dx = m[0, 0] * vx + m[0, 1] * vy - m[0, 2]
+    dy = m[1, 0] * vx + m[1, 1] * vy - m[1, 2]
+    dz = m[2, 0] * vx + m[2, 1] * vy - m[2, 2]
+    return m[0, 3], m[1, 3], m[2, 3], dx, dy, dz
+
+
+@njit(cache=True)
+def resolve_texel(views, views_inv, proj, ltype, face, resolution, u, v):
+    """(face, row, col, ok) of the texel containing map position (u, v) of ``face``.
+
+    Off the map: not ok for spot/directional lights; the neighbouring face for point lights.
+    """
+    if 0.0 <= u < resolution and 0.0 <= v < resolution:
+        return face, int(v), int(u), True
+    if ltype != POINT:
+        return face, 0, 0, False
+    ox, oy, oz, dx, dy, dz = texel_ray(views_inv, proj, ltype, face, resolution, u, v)
+    new_face = cube_face_of(dx, dy, dz)
+    m = views[new_face]
+    vx = m[0, 0] * dx + m[0, 1] * dy + m[0, 2] * dz
+    vy = m[1, 0] * dx + m[1, 1] * dy + m[1, 2] * dz
+    vz = m[2, 0] * dx + m[2, 1] * dy + m[2, 2] * dz
+    nu = (vx / (-vz) * proj[0, 0] + 1.0) * 0.5 * resolution
+    nv = (1.0 - vy / (-vz) * proj[1, 1]) * 0.5 * resolution
+    col = min(max(int(nu), 0), resolution - 1)
+    row = min(max(int(nv), 0), resolution - 1)
+    return new_face, row, col, True
+
+
+@njit(cache=True)
+def plane_depth_along_ray(px, py, pz, nx, ny, nz, ox, oy, oz, dx, dy, dz):
+    """World point where the ray (o, d) meets the plane through p with normal n, and ok."""
+    denom = nx * dx + ny * dy + nz * dz
+    if abs(denom) < 1e-12:
+        return 0.0, 0.0, 0.0, False
+    t = (nx * (px - ox) + ny * (py - oy) + nz * (pz - oz)) / denom
+    if t <= 0.0:
+        return 0.0, 0.0, 0.0, False
+    return ox + t * dx, oy + t * dy, oz + t * dz, True
+
+
+@njit(cache=True)
+def receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, u, v, tap_face,
+                          px, py, pz, nx, ny, nz, use_plane, linear):
+    """Depth of the receiver to compare at a filter tap landing in ``tap_face``.
+
+    Without ``use_plane``: the receiver point's own depth in ``tap_face``. With it (the
+    receiver-plane depth bias): the depth where the tap's light ray meets the receiver's
+    tangent plane, so a sloped receiver does not shadow itself inside a wide filter.
+    Returns window depth, or linear depth when ``linear``; NaN when not comparable.
+    """
+    qx, qy, qz = px, py, pz
+    if use_plane:
+        ox, oy, oz, dx, dy, dz = texel_ray(views_inv, proj, ltype, face, resolution, u, v)
+        hx, hy, hz, ok = plane_depth_along_ray(px, py, pz, nx, ny, nz, ox, oy, oz, dx, dy, dz)
+        if ok:
+            qx, qy, qz = hx, hy, hz
+    tu, tv, depth, lin, ok = project_in_face(views, proj, tap_face, resolution, qx, qy, qz)
+    if not ok:
+        return np.nan
+    return lin if linear else depth
+
+
+@njit(cache=True)
+def pixel_hash(row, col, seed):
+    """A 32-bit integer hash of a pixel (PCG output function), in [0, 1): the per-pixel
+    rotation of sample patterns, identical on every run and thread count."""
+    state = np.uint64((row * 73856093) ^ (col * 19349663) ^ (seed * 83492791)) & np.uint64(0xFFFFFFFF)
+    state = (state * np.uint64(747796405) + np.uint64(2891336453)) & np.uint64(0xFFFFFFFF)
+    word = (((state >> ((state >> np.uint64(28)) + np.uint64(4))) ^ state) * np.uint64(277803737)) & np.uint64(0xFFFFFFFF)
+    word = (word >> np.uint64(22)) ^ word
+    return np.float64(word & np.uint64(0xFFFFFFFF)) / 4294967296.0
+
+
+def light_arrays(sm):
+    """The plain arrays the kernels take for a ShadowMap: (views, views_inv, proj, ltype, position)."""
+    from .buffers import LIGHT_TYPE_CODES
+
+    views = np.ascontiguousarray(sm.light_view, dtype=np.float64)
+    views_inv = np.ascontiguousarray(np.linalg.inv(views))
+    proj = np.ascontiguousarray(sm.light_proj, dtype=np.float64)
+    return views, views_inv, proj, LIGHT_TYPE_CODES[sm.light_type], np.asarray(sm.position, dtype=np.float64)
+
+
+def texel_world_size_factor(sm) -> float:
+    """World size of one texel: per unit of linear depth (perspective) or absolute (ortho)."""
+    return 2.0 / (sm.light_proj[0, 0] * sm.resolution)
+
+
+def tan_half_fov(proj) -> float:
+    return 1.0 / proj[1, 1]
+
+
+__all__ = ["SPOT", "DIRECTIONAL", "POINT", "math"]

@@ -1,0 +1,1 @@
+"""Independent peer renderers used by tests and benchmarks to cross-check shadowlab."""

@@ -1,0 +1,645 @@
+"""Mesa llvmpipe (OpenGL via EGL, headless) peer renderer.
+
+An independent cross-check for shadowlab's CPU rasterizer: the same triangle
+soup is rasterized by Mesa's llvmpipe driver through moderngl and read back
+into numpy arrays that follow shadowlab's conventions.
+
+Conventions (identical to shadowlab's):
+
+* OpenGL right-handed coordinates.  Matrices are 4x4 float64 numpy arrays for
+  column vectors, ``p_clip = clip_from_world @ [x, y, z, 1]``.
+* NDC z in [-1, 1]; window depth ``d = 0.5 * z_ndc + 0.5`` in [0, 1]
+  (glDepthRange(0, 1)).  Pixel centres are at integer + 0.5 window coordinates.
+* Output images are indexed ``[row, col]`` with **row 0 at the top** of the
+  image.  (GL framebuffer readback has row 0 at the *bottom*; this module flips
+  it.)  Array row ``r`` therefore has its pixel centre at GL window
+  ``y = height - r - 0.5``; column ``c`` at window ``x = c + 0.5``.
+* Empty depth is 1.0, depth test GL_LESS with depth cleared to 1.0, no face
+  culling, no blending, no MSAA; triangles are drawn in the given order, so for
+  exactly equal depths the earlier triangle wins.
+
+Precision: the GL pipeline is float32 throughout.  Vertex positions and the
+matrix are converted to float32 on upload, and the depth attachment is a
+32-bit float (GL_DEPTH_COMPONENT32F) texture, so read-back depth has float32
+resolution rather than the 24-bit fixed point that ``ctx.depth_texture``
+would give by default.
+
+Typical benchmark use::
+
+    with GLPeer() as peer:
+        handle = peer.upload(tris)                 # geometry upload, once
+        t = {}
+        depth = peer.render_depth(handle, clip_from_world, w, h, timings=t)
+        t["gpu_s"]                                 # draw time only, seconds
+        handle.release()
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import time
+from typing import Any
+
+import numpy as np
+
+try:
+    import moderngl
+except ImportError as _exc:  # pragma: no cover - depends on environment
+    raise ImportError(
+        "shadowlab.peers.llvmpipe needs moderngl (and Mesa EGL/llvmpipe): "
+        "pip install shadowlab[gl]"
+    ) from _exc
+
+__all__ = ["GLPeer", "GLGeometry"]
+
+# --------------------------------------------------------------------------
+# GL enums used through ctypes (moderngl does not expose these directly).
+# --------------------------------------------------------------------------
+_GL_TEXTURE_2D = 0x0DE1
+_GL_DEPTH_COMPONENT = 0x1902
+_GL_DEPTH_COMPONENT32F = 0x8CAC
+_GL_FLOAT = 0x1406
+_GL_TEXTURE_DEPTH_SIZE = 0x884A
+_GL_TEXTURE_DEPTH_TYPE = 0x8C16
+_GL_COLOR = 0x1800
+_GL_NO_ERROR = 0
+_MAX_ERRORS_DRAINED = 64  # glGetError may queue one flag per error type
+
+_REQUIRED_GL_VERSION = 330
+_DEPTH_BITS_FLOAT32 = 32
+_CLEAR_DEPTH = 1.0  # empty depth (far plane in window coordinates)
+_EMPTY_TRIANGLE_ID = -1
+_VERTS_PER_TRI = 3
+_COORDS_PER_VERT = 3
+_MATRIX_SHAPE = (4, 4)
+
+# Colour attachment indices of the g-buffer framebuffer.
+_GB_POSITION = 0
+_GB_NORMAL = 1
+_GB_TRIANGLE_ID = 2
+# Colour attachment index of the triangle-id buffer in the depth framebuffer.
+_DEPTH_ID_ATTACHMENT = 0
+
+# --------------------------------------------------------------------------
+# Shaders
+# --------------------------------------------------------------------------
+_VS_POSITION = """
+#version 330 core
+uniform mat4 clip_from_world;
+in vec3 in_position;              // world space
+void main() {
+    gl_Position = clip_from_world * vec4(in_position, 1.0);
+}
+"""
+
+# llvmpipe quirk: a program with *no* fragment shader writes (almost) no
+# depth, so the depth-only pass uses an explicitly empty fragment shader.
+_FS_EMPTY = """
+#version 330 core
+void main() { }
+"""
+
+_FS_TRIANGLE_ID = """
+#version 330 core
+layout(location = 0) out int out_triangle_id;
+void main() {
+    // With no geometry shader, gl_PrimitiveID counts triangles of the draw
+    // call from 0 in submission order.
+    out_triangle_id = gl_PrimitiveID;
+}
+"""
+
+_VS_GBUFFER = """
+#version 330 core
+uniform mat4 clip_from_world;
+in vec3 in_position;              // world space
+in vec3 in_normal;                // world space, any length
+smooth out vec3 v_position;       // world space
+smooth out vec3 v_normal;         // world space
+void main() {
+    v_position = in_position;
+    v_normal = in_normal;
+    gl_Position = clip_from_world * vec4(in_position, 1.0);
+}
+"""
+
+_FS_GBUFFER = """
+#version 330 core
+smooth in vec3 v_position;        // perspective-correct (default 'smooth')
+smooth in vec3 v_normal;
+layout(location = 0) out vec4 out_position;
+layout(location = 1) out vec4 out_normal;
+layout(location = 2) out int out_triangle_id;
+void main() {
+    float len = length(v_normal);
+    vec3 n = len > 0.0 ? v_normal / len : vec3(0.0);
+    out_position = vec4(v_position, 1.0);
+    out_normal = vec4(n, 0.0);
+    out_triangle_id = gl_PrimitiveID;
+}
+"""
+
+
+# --------------------------------------------------------------------------
+# Raw GL entry points (for the 32-bit float depth texture and integer clears)
+# --------------------------------------------------------------------------
+class _RawGL:
+    """The few GL functions moderngl does not wrap, resolved via EGL."""
+
+    def __init__(self) -> None:
+        lookup = self._make_lookup()
+        u, i, p = ctypes.c_uint, ctypes.c_int, ctypes.c_void_p
+        self.glBindTexture = lookup("glBindTexture", None, u, u)
+        self.glTexImage2D = lookup(
+            "glTexImage2D", None, u, i, i, i, i, i, u, u, p)
+        self.glGetTexLevelParameteriv = lookup(
+            "glGetTexLevelParameteriv", None, u, i, u, ctypes.POINTER(i))
+        self.glClearBufferiv = lookup(
+            "glClearBufferiv", None, u, i, ctypes.POINTER(i))
+        self.glGetError = lookup("glGetError", u)
+
+    @staticmethod
+    def _make_lookup():
+        egl_name = ctypes.util.find_library("EGL")
+        egl = ctypes.CDLL(egl_name) if egl_name else None
+        gl_name = ctypes.util.find_library("GL")
+        libgl = ctypes.CDLL(gl_name) if gl_name else None
+        if egl is not None:
+            egl.eglGetProcAddress.restype = ctypes.c_void_p
+            egl.eglGetProcAddress.argtypes = [ctypes.c_char_p]
+
+        def lookup(name: str, restype, *argtypes):
+            proto = ctypes.CFUNCTYPE(restype, *argtypes)
+            addr = egl.eglGetProcAddress(name.encode()) if egl else None
+            if addr:
+                return proto(addr)
+            if libgl is not None and hasattr(libgl, name):
+                return proto((name, libgl))
+            raise RuntimeError(f"cannot resolve GL entry point {name}")
+
+        return lookup
+
+
+# --------------------------------------------------------------------------
+# Input validation
+# --------------------------------------------------------------------------
+def _as_triangles(arr: Any, name: str) -> np.ndarray:
+    """Validate a (T, 3, 3) finite float array and return it as float32."""
+    a = np.asarray(arr)
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"{name} must be a numeric array, got dtype {a.dtype}")
+    if a.ndim != 3 or a.shape[1:] != (_VERTS_PER_TRI, _COORDS_PER_VERT):
+        raise ValueError(
+            f"{name} must have shape (T, 3, 3) (triangle, vertex, xyz), "
+            f"got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains non-finite values (nan/inf)")
+    with np.errstate(over="ignore"):
+        a32 = np.ascontiguousarray(a, dtype=np.float32)
+    if not np.all(np.isfinite(a32)):
+        raise ValueError(f"{name} overflows float32")
+    return a32
+
+
+def _as_matrix(m: Any, name: str = "clip_from_world") -> np.ndarray:
+    a = np.asarray(m)
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"{name} must be a numeric array, got dtype {a.dtype}")
+    if a.shape != _MATRIX_SHAPE:
+        raise ValueError(f"{name} must have shape (4, 4), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} contains non-finite values (nan/inf)")
+    with np.errstate(over="ignore"):
+        a32 = a.astype(np.float32)
+    if not np.all(np.isfinite(a32)):
+        raise ValueError(f"{name} overflows float32")
+    return a32
+
+
+def _as_size(v: Any, name: str, limit: int) -> int:
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+        raise ValueError(f"{name} must be an integer, got {v!r}")
+    v = int(v)
+    if v <= 0:
+        raise ValueError(f"{name} must be > 0, got {v}")
+    if v > limit:
+        raise ValueError(
+            f"{name}={v} exceeds this GL context's limit of {limit} "
+            "(min of GL_MAX_TEXTURE_SIZE, GL_MAX_RENDERBUFFER_SIZE, "
+            "GL_MAX_VIEWPORT_DIMS)")
+    return v
+
+
+def _store_timing(timings: dict | None, key: str, value: float) -> None:
+    if timings is not None:
+        timings[key] = value
+
+
+# --------------------------------------------------------------------------
+# Uploaded geometry
+# --------------------------------------------------------------------------
+class GLGeometry:
+    """Triangle soup resident in GL buffers, reusable across renders.
+
+    Created by :meth:`GLPeer.upload`.  Attributes:
+
+    * ``n_triangles`` -- number of triangles T.
+    * ``has_normals`` -- whether per-vertex normals were uploaded (needed by
+      :meth:`GLPeer.render_gbuffer`).
+
+    Call :meth:`release` (or use it as a context manager) when done.
+    """
+
+    def __init__(self, peer: "GLPeer", positions: np.ndarray,
+                 normals: np.ndarray | None) -> None:
+        self._peer = peer
+        self.n_triangles = int(positions.shape[0])
+        self.has_normals = normals is not None
+        self._pos_vbo = None
+        self._nrm_vbo = None
+        if self.n_triangles > 0:
+            ctx = peer.ctx
+            self._pos_vbo = ctx.buffer(positions.tobytes())
+            if normals is not None:
+                self._nrm_vbo = ctx.buffer(normals.tobytes())
+        self._released = False
+
+    @property
+    def released(self) -> bool:
+        return self._released
+
+    def release(self) -> None:
+        """Free the GL buffers (idempotent)."""
+        for buf in (self._pos_vbo, self._nrm_vbo):
+            if buf is not None:
+                buf.release()
+        self._pos_vbo = self._nrm_vbo = None
+        self._released = True
+
+    def __enter__(self) -> "GLGeometry":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+# --------------------------------------------------------------------------
+# The peer
+# --------------------------------------------------------------------------
+class GLPeer:
+    """One headless EGL OpenGL 3.3+ context (Mesa llvmpipe) that rasterizes
+    triangle soups into shadowlab-convention numpy arrays.
+
+    Parameters
+    ----------
+    require_llvmpipe:
+        If True, raise RuntimeError unless GL_RENDERER mentions llvmpipe
+        (guards against silently running on a different driver).
+
+    The context is created once in the constructor and freed by
+    :meth:`release` (or on leaving a ``with`` block).  Every render call
+    allocates its framebuffer objects and releases them before returning.
+    """
+
+    def __init__(self, require_llvmpipe: bool = False) -> None:
+        self.ctx = moderngl.create_standalone_context(
+            backend="egl", require=_REQUIRED_GL_VERSION)
+        try:
+            self._gl = _RawGL()
+            info = self.ctx.info
+            vp = info["GL_MAX_VIEWPORT_DIMS"]
+            self.max_width = int(min(info["GL_MAX_TEXTURE_SIZE"],
+                                     info["GL_MAX_RENDERBUFFER_SIZE"], vp[0]))
+            self.max_height = int(min(info["GL_MAX_TEXTURE_SIZE"],
+                                      info["GL_MAX_RENDERBUFFER_SIZE"], vp[1]))
+            if require_llvmpipe and "llvmpipe" not in self.renderer().lower():
+                raise RuntimeError(
+                    f"GL renderer is {self.renderer()!r}, not llvmpipe")
+            self._prog_depth = self.ctx.program(
+                vertex_shader=_VS_POSITION, fragment_shader=_FS_EMPTY)
+            self._prog_id = self.ctx.program(
+                vertex_shader=_VS_POSITION, fragment_shader=_FS_TRIANGLE_ID)
+            self._prog_gbuf = self.ctx.program(
+                vertex_shader=_VS_GBUFFER, fragment_shader=_FS_GBUFFER)
+            # Framebuffer 0, bound again before each transient FBO is
+            # released: moderngl remembers the last bound FBO and re-binds it
+            # when creating the next one, which is GL_INVALID_OPERATION if
+            # that FBO has been deleted.
+            self._default_fbo = self.ctx.detect_framebuffer(0)
+        except BaseException:
+            self.ctx.release()
+            raise
+        self._released = False
+
+    # ---------------------------------------------------------------- misc
+    def renderer(self) -> str:
+        """The GL_RENDERER string, e.g. 'llvmpipe (LLVM 15.0.6, 256 bits)'."""
+        return str(self.ctx.info["GL_RENDERER"])
+
+    def release(self) -> None:
+        """Release the programs and the GL context (idempotent)."""
+        if getattr(self, "_released", True):
+            return
+        for prog in (self._prog_depth, self._prog_id, self._prog_gbuf):
+            prog.release()
+        self.ctx.release()
+        self._released = True
+
+    def __enter__(self) -> "GLPeer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+    def _check_alive(self) -> None:
+        if self._released:
+            raise RuntimeError("GLPeer has been released")
+
+    # -------------------------------------------------------------- upload
+    def upload(self, triangles: Any, normals: Any = None) -> GLGeometry:
+        """Upload a triangle soup once for repeated renders.
+
+        ``triangles``: (T, 3, 3) world-space vertex positions.
+        ``normals``: optional (T, 3, 3) world-space per-vertex normals (any
+        non-zero length; normalized per fragment), needed for
+        :meth:`render_gbuffer`.  Both are converted to float32.
+        """
+        self._check_alive()
+        pos = _as_triangles(triangles, "triangles")
+        nrm = None
+        if normals is not None:
+            nrm = _as_triangles(normals, "normals")
+            if nrm.shape != pos.shape:
+                raise ValueError(
+                    f"normals shape {nrm.shape} must equal triangles shape "
+                    f"{pos.shape}")
+        return GLGeometry(self, pos, nrm)
+
+    def _geometry(self, triangles: Any, normals: Any,
+                  need_normals: bool) -> tuple[GLGeometry, bool]:
+        """Return (geometry, owned): owned geometry must be released by us."""
+        if isinstance(triangles, GLGeometry):
+            if triangles._peer is not self:
+                raise ValueError("GLGeometry was uploaded by a different GLPeer")
+            if triangles.released:
+                raise ValueError("GLGeometry has been released")
+            if normals is not None:
+                raise ValueError(
+                    "pass normals to upload(), not together with a GLGeometry")
+            if need_normals and not triangles.has_normals:
+                raise ValueError(
+                    "GLGeometry has no normals; upload(triangles, normals)")
+            return triangles, False
+        if need_normals and normals is None:
+            raise ValueError("render_gbuffer needs per-vertex normals (T, 3, 3)")
+        return self.upload(triangles, normals if need_normals else None), True
+
+    # ------------------------------------------------------------- helpers
+    def _depth_texture_f32(self, width: int, height: int):
+        """A depth texture whose storage is GL_DEPTH_COMPONENT32F.
+
+        moderngl 5.13's ``ctx.depth_texture`` has no dtype argument and
+        allocates GL_DEPTH_COMPONENT24, so its storage is re-specified via
+        glTexImage2D, then verified to be 32-bit float.
+        """
+        gl = self._gl
+        self._drain_gl_errors()
+        tex = self.ctx.depth_texture((width, height))
+        try:
+            tex.compare_func = ""  # plain depth values, no shadow compare
+            gl.glBindTexture(_GL_TEXTURE_2D, tex.glo)
+            gl.glTexImage2D(_GL_TEXTURE_2D, 0, _GL_DEPTH_COMPONENT32F,
+                            width, height, 0, _GL_DEPTH_COMPONENT, _GL_FLOAT,
+                            None)
+            bits, kind = ctypes.c_int(0), ctypes.c_int(0)
+            gl.glGetTexLevelParameteriv(_GL_TEXTURE_2D, 0,
+                                        _GL_TEXTURE_DEPTH_SIZE,
+                                        ctypes.byref(bits))
+            gl.glGetTexLevelParameteriv(_GL_TEXTURE_2D, 0,
+                                        _GL_TEXTURE_DEPTH_TYPE,
+                                        ctypes.byref(kind))
+            gl.glBindTexture(_GL_TEXTURE_2D, 0)
+            err = gl.glGetError()
+            if (err != _GL_NO_ERROR or bits.value != _DEPTH_BITS_FLOAT32
+                    or kind.value != _GL_FLOAT):
+                raise RuntimeError(
+                    "could not allocate a 32-bit float depth texture "
+                    f"(glError=0x{err:x}, depth bits={bits.value}, "
+                    f"type=0x{kind.value:x})")
+        except BaseException:
+            tex.release()
+            raise
+        return tex
+
+    def _clear_int_attachment(self, index: int, value: int) -> None:
+        """Clear integer colour attachment ``index`` of the bound FBO."""
+        vals = (ctypes.c_int * 4)(value, value, value, value)
+        self._gl.glClearBufferiv(_GL_COLOR, index, vals)
+
+    def _drain_gl_errors(self) -> list[int]:
+        errors = []
+        for _ in range(_MAX_ERRORS_DRAINED):
+            err = self._gl.glGetError()
+            if err == _GL_NO_ERROR:
+                break
+            errors.append(err)
+        return errors
+
+    def _check_gl_errors(self, where: str) -> None:
+        errors = self._drain_gl_errors()
+        if errors:
+            codes = ", ".join(f"0x{e:x}" for e in errors)
+            raise RuntimeError(f"OpenGL error(s) {codes} during {where}")
+
+    def _finish_render(self, transients: list, geom: "GLGeometry",
+                       owned: bool) -> None:
+        """Unbind and release every per-render GL object."""
+        self._default_fbo.use()
+        for obj in reversed(transients):
+            obj.release()
+        if owned:
+            geom.release()
+
+    def _prepare(self, width: int, height: int) -> tuple[int, int]:
+        self._check_alive()
+        w = _as_size(width, "width", self.max_width)
+        h = _as_size(height, "height", self.max_height)
+        ctx = self.ctx
+        self._drain_gl_errors()  # do not blame this render for older errors
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
+        ctx.depth_func = "<"
+        ctx.wireframe = False
+        return w, h
+
+    def _draw(self, prog, geom: GLGeometry, attrs: tuple[str, ...],
+              matrix32: np.ndarray, timings: dict | None,
+              transients: list) -> None:
+        """Draw ``geom`` with ``prog`` into the bound FBO; time only the draw."""
+        ctx = self.ctx
+        if geom.n_triangles == 0:
+            ctx.finish()
+            _store_timing(timings, "gpu_s", 0.0)
+            return
+        # GLSL mat4 uniforms are column-major: the row-major bytes of M.T are
+        # the column-major bytes of M.
+        prog["clip_from_world"].write(
+            np.ascontiguousarray(matrix32.T).tobytes())
+        content = [(geom._pos_vbo, "3f", "in_position")]
+        if "in_normal" in attrs:
+            content.append((geom._nrm_vbo, "3f", "in_normal"))
+        vao = ctx.vertex_array(prog, content)
+        transients.append(vao)
+        ctx.finish()
+        t0 = time.perf_counter()
+        vao.render(moderngl.TRIANGLES, vertices=geom.n_triangles * _VERTS_PER_TRI)
+        ctx.finish()
+        _store_timing(timings, "gpu_s", time.perf_counter() - t0)
+
+    @staticmethod
+    def _read(tex, dtype, components: int, width: int, height: int
+              ) -> np.ndarray:
+        """Read a texture and flip it to row 0 = top of image."""
+        a = np.frombuffer(tex.read(), dtype=dtype)
+        shape = (height, width) if components == 1 else (height, width,
+                                                          components)
+        return np.ascontiguousarray(np.flipud(a.reshape(shape)))
+
+    # -------------------------------------------------------------- render
+    def render_depth(self, triangles: Any, clip_from_world: Any,
+                     width: int, height: int, *,
+                     return_triangle_id: bool = False,
+                     timings: dict | None = None):
+        """Rasterize window-space depth.
+
+        Parameters
+        ----------
+        triangles:
+            (T, 3, 3) world-space vertex positions (triangle soup), or a
+            :class:`GLGeometry` from :meth:`upload`.
+        clip_from_world:
+            (4, 4) matrix, ``p_clip = clip_from_world @ [x, y, z, 1]``.
+        width, height:
+            Image size in pixels.
+        return_triangle_id:
+            Also return the index (into ``triangles``) of the visible triangle
+            per pixel, via gl_PrimitiveID in an R32I attachment.
+        timings:
+            If a dict, ``timings['gpu_s']`` is set to the wall time in seconds
+            between two ``ctx.finish()`` calls bracketing the draw call only
+            (no upload, clear or readback); ``timings['total_s']`` to the
+            whole call.
+
+        Returns
+        -------
+        depth: (height, width) float32 window depth in [0, 1], 1.0 where
+        empty, row 0 = top.  With ``return_triangle_id``: ``(depth, tri_id)``
+        where ``tri_id`` is (height, width) int32, -1 where empty.
+        """
+        t_start = time.perf_counter()
+        w, h = self._prepare(width, height)
+        m32 = _as_matrix(clip_from_world)
+        geom, owned = self._geometry(triangles, None, need_normals=False)
+        transients: list = []
+        try:
+            depth_tex = self._depth_texture_f32(w, h)
+            transients.append(depth_tex)
+            colors = []
+            if return_triangle_id:
+                id_tex = self.ctx.texture((w, h), 1, dtype="i4")
+                transients.append(id_tex)
+                colors.append(id_tex)
+            fbo = self.ctx.framebuffer(color_attachments=colors,
+                                       depth_attachment=depth_tex)
+            transients.append(fbo)
+            fbo.use()
+            fbo.viewport = (0, 0, w, h)
+            fbo.clear(depth=_CLEAR_DEPTH)
+            if return_triangle_id:
+                self._clear_int_attachment(_DEPTH_ID_ATTACHMENT,
+                                           _EMPTY_TRIANGLE_ID)
+            prog = self._prog_id if return_triangle_id else self._prog_depth
+            self._draw(prog, geom, ("in_position",), m32, timings, transients)
+            depth = self._read(depth_tex, np.float32, 1, w, h)
+            tri_id = (self._read(id_tex, np.int32, 1, w, h)
+                      if return_triangle_id else None)
+            self._check_gl_errors("render_depth")
+        finally:
+            self._finish_render(transients, geom, owned)
+        _store_timing(timings, "total_s", time.perf_counter() - t_start)
+        if return_triangle_id:
+            return depth, tri_id
+        return depth
+
+    def render_gbuffer(self, triangles: Any, normals: Any,
+                       clip_from_world: Any, width: int, height: int, *,
+                       timings: dict | None = None) -> dict[str, np.ndarray]:
+        """Rasterize a g-buffer.
+
+        Parameters
+        ----------
+        triangles:
+            (T, 3, 3) world-space vertex positions, or a :class:`GLGeometry`
+            uploaded *with* normals (then ``normals`` must be None).
+        normals:
+            (T, 3, 3) world-space per-vertex normals (any non-zero length).
+        clip_from_world, width, height, timings:
+            As in :meth:`render_depth`.
+
+        Returns
+        -------
+        dict with (all row 0 = top):
+
+        * ``'depth'``: (H, W) float32 window depth, 1.0 where empty.
+        * ``'position'``: (H, W, 3) float32 world-space position,
+          perspective-correctly interpolated; 0 where empty.
+        * ``'normal'``: (H, W, 3) float32 world-space unit normal (interpolated
+          vertex normals, normalized per fragment); 0 where empty.
+        * ``'triangle_id'``: (H, W) int32 index into ``triangles``, -1 empty.
+        * ``'mask'``: (H, W) bool, True where a triangle covers the pixel.
+        """
+        t_start = time.perf_counter()
+        w, h = self._prepare(width, height)
+        m32 = _as_matrix(clip_from_world)
+        geom, owned = self._geometry(triangles, normals, need_normals=True)
+        transients: list = []
+        try:
+            ctx = self.ctx
+            depth_tex = self._depth_texture_f32(w, h)
+            transients.append(depth_tex)
+            pos_tex = ctx.texture((w, h), 4, dtype="f4")
+            transients.append(pos_tex)
+            nrm_tex = ctx.texture((w, h), 4, dtype="f4")
+            transients.append(nrm_tex)
+            id_tex = ctx.texture((w, h), 1, dtype="i4")
+            transients.append(id_tex)
+            attachments = [None] * 3
+            attachments[_GB_POSITION] = pos_tex
+            attachments[_GB_NORMAL] = nrm_tex
+            attachments[_GB_TRIANGLE_ID] = id_tex
+            fbo = ctx.framebuffer(color_attachments=attachments,
+                                  depth_attachment=depth_tex)
+            transients.append(fbo)
+            fbo.use()
+            fbo.viewport = (0, 0, w, h)
+            # Clears all float attachments to 0; the integer one separately.
+            fbo.clear(0.0, 0.0, 0.0, 0.0, depth=_CLEAR_DEPTH)
+            self._clear_int_attachment(_GB_TRIANGLE_ID, _EMPTY_TRIANGLE_ID)
+            self._draw(self._prog_gbuf, geom, ("in_position", "in_normal"),
+                       m32, timings, transients)
+            depth = self._read(depth_tex, np.float32, 1, w, h)
+            position = self._read(pos_tex, np.float32, 4, w, h)[..., :3]
+            normal = self._read(nrm_tex, np.float32, 4, w, h)[..., :3]
+            tri_id = self._read(id_tex, np.int32, 1, w, h)
+            self._check_gl_errors("render_gbuffer")
+        finally:
+            self._finish_render(transients, geom, owned)
+        _store_timing(timings, "total_s", time.perf_counter() - t_start)
+        return {
+            "depth": depth,
+            "position": np.ascontiguousarray(position),
+            "normal": np.ascontiguousarray(normal),
+            "triangle_id": tri_id,
+            "mask": tri_id != _EMPTY_TRIANGLE_ID,
+        }

@@ -1,0 +1,114 @@
+"""One render, end to end, written to a folder: the files of ``shadowlab render``.
+
+Output names are a contract (docs/outputs.md): image.png, visibility.npy, gbuffer.npz,
+shadow_map.npz, meta.json, and with ``pictures`` a PNG of the shadow map and of each
+G-buffer channel.
+"""
+from __future__ import annotations
+
+import os
+import platform
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .buffers import render_gbuffer, render_shadow_map
+from .outputs import prepare_out_dir, save_json, save_npy, save_npz, save_png
+from .scene import Scene, describe_camera, describe_light
+from .shading import depth_to_gray8, shade, to_srgb8
+from .techniques import check_params, visibility
+
+
+def technique_params(scene: Scene, technique: str, overrides: dict) -> dict:
+    """The scene file's parameters for ``technique`` updated by ``overrides``, checked, with defaults."""
+    params = dict(scene.params.get(technique, {}))
+    params.update(overrides)
+    return check_params(technique, params)
+
+
+def render(scene: Scene, technique: str = "hard", overrides: dict | None = None):
+    """Run both passes and the technique; returns (sm, gb, vis, image, info dict)."""
+    params = technique_params(scene, technique, overrides or {})
+    timings = {}
+    t0 = time.perf_counter()
+    sm = render_shadow_map(scene)
+    t1 = time.perf_counter()
+    gb = render_gbuffer(scene)
+    t2 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        vis = visibility(gb, sm, technique, **params)
+    t3 = time.perf_counter()
+    image = shade(scene, gb, vis)
+    t4 = time.perf_counter()
+    timings.update(light_pass_s=t1 - t0, camera_pass_s=t2 - t1, visibility_s=t3 - t2, shading_s=t4 - t3)
+    for w in caught:
+        warnings.warn(w.message, w.category, stacklevel=2)
+    info = {"technique": technique, "params": params, "timings": timings,
+            "warnings": [str(w.message) for w in caught]}
+    return sm, gb, vis, image, info
+
+
+def meta_for(scene: Scene, info: dict) -> dict:
+    """Everything needed to reproduce a run: version, scene digest, parameters, seeds, timings."""
+    import numba
+
+    return {
+        "shadowlab_version": __version__,
+        "scene": {"source": scene.source, "digest": scene.digest, "triangles": int(len(scene.triangles())),
+                  "meshes": [{"name": m.name, "triangles": int(len(m.faces)), "watertight": m.watertight,
+                              "degenerate_triangles_skipped": m.degenerate_skipped} for m in scene.meshes],
+                  "degenerate_triangles_skipped": int(sum(m.degenerate_skipped for m in scene.meshes)),
+                  "camera": describe_camera(scene.camera), "light": describe_light(scene.light)},
+        "technique": info["technique"],
+        "params": info["params"],
+        "timings_s": info["timings"],
+        "warnings": info["warnings"],
+        "environment": {"python": platform.python_version(), "numpy": np.__version__, "numba": numba.__version__,
+                        "threads": numba.get_num_threads(), "machine": platform.machine()},
+    }
+
+
+def write_render(out_dir, scene: Scene, sm, gb, vis, image, info, pictures: bool = False) -> list:
+    """Write the documented outputs of one render into ``out_dir``; returns the paths written."""
+    out = prepare_out_dir(out_dir)
+    written = []
+
+    def put(name, writer, *args, **kwargs):
+        writer(out / name, *args, **kwargs)
+        written.append(out / name)
+
+    squeeze = (lambda a: a[0]) if sm.faces == 1 else (lambda a: a)
+    put("visibility.npy", save_npy, vis.astype(np.float32))
+    put("gbuffer.npz", save_npz, position=gb.position, normal=gb.normal, geometric_normal=gb.geometric_normal,
+        albedo=gb.albedo, depth=gb.depth, linear_depth=gb.linear_depth, mask=gb.mask, triangle_id=gb.triangle_id,
+        mesh_id=gb.mesh_id, view_from_world=gb.view_from_world, clip_from_view=gb.clip_from_view)
+    put("shadow_map.npz", save_npz, depth=squeeze(sm.depth), second_depth=squeeze(sm.second_depth),
+        linear_depth=squeeze(sm.linear_depth), triangle_id=squeeze(sm.triangle_id), light_view=squeeze(sm.light_view),
+        light_proj=sm.light_proj)
+    put("image.png", save_png, to_srgb8(image))
+    if pictures:
+        faces = [sm.depth[f] for f in range(sm.faces)]
+        put("shadow_map.png", save_png, depth_to_gray8(np.concatenate(faces, axis=1)))
+        put("gbuffer_depth.png", save_png, depth_to_gray8(gb.depth))
+        put("gbuffer_normal.png", save_png, to_srgb8(np.where(gb.mask[..., None], gb.normal * 0.5 + 0.5, 0.0)))
+        put("gbuffer_geometric_normal.png", save_png,
+            to_srgb8(np.where(gb.mask[..., None], gb.geometric_normal * 0.5 + 0.5, 0.0)))
+        put("gbuffer_albedo.png", save_png, to_srgb8(gb.albedo))
+        lo, hi = scene.bounds
+        span = np.where(hi - lo > 0, hi - lo, 1.0)
+        put("gbuffer_position.png", save_png, to_srgb8(np.where(gb.mask[..., None], (gb.position - lo) / span, 0.0)))
+        put("gbuffer_mask.png", save_png, (gb.mask * 255).astype(np.uint8))
+        put("visibility.png", save_png, to_srgb8(vis))
+    put("meta.json", save_json, meta_for(scene, info))
+    return written
+
+
+def default_threads_note() -> str:
+    return os.environ.get("NUMBA_NUM_THREADS", "")
+
+
+__all__ = ["render", "write_render", "technique_params", "meta_for", "Path"]

@@ -1,0 +1,384 @@
+"""The rasterizer: triangles in world space -> a z-buffer with triangle ids.
+
+One scanline rasterizer serves both passes (the light's depth-only pass and the camera's
+G-buffer pass). The pipeline per triangle is the GPU's:
+
+1. ``clip = clip_from_world @ [p, 1]`` per vertex (float64).
+2. Homogeneous clipping against the near and far planes and a wide guard band in x and y
+   (Sutherland-Hodgman, so a triangle crossing the near plane is clipped, not dropped).
+3. Perspective divide and viewport transform to window coordinates with row 0 at the top,
+   snapped to 1/256 pixel (``SUBPIXEL_BITS``), as GPUs and llvmpipe do.
+4. Exact integer edge functions give each pixel row its covered column span directly,
+   with the top-left fill rule: a pixel centre exactly on an edge belongs to the triangle
+   only if that edge is a top or a left edge. Shared edges are therefore covered exactly
+   once: no cracks, no double hits.
+5. Window depth is the plane through the three (clipped) vertices' window depths, in
+   float64, rounded to float32 and tested GL_LESS; ties go to the lower triangle index, so
+   the result does not depend on the order triangles are processed in.
+
+The image is cut into bands of ``BAND_ROWS`` rows, each owned by one thread, so the
+parallel result is bit-identical to the serial one whatever NUMBA_NUM_THREADS is.
+
+The inner loop is ``_raster_band``; everything else prepares its input.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from .errors import ParameterError
+
+# Window coordinates are snapped to 1/2**SUBPIXEL_BITS pixel (GL implementations use 8 bits).
+SUBPIXEL_BITS = 8
+SUBPIXEL = 1 << SUBPIXEL_BITS
+HALF_PIXEL = SUBPIXEL // 2
+# Geometry is clipped to this many pixels around the viewport, which keeps every integer
+# edge function below 2**62 (coordinates < 2**(21+8), products < 2**60).
+GUARD_BAND_PX = 1 << 21
+# Largest image side the fixed-point range supports with that guard band.
+MAX_RASTER_SIDE = 1 << 16
+# Rows per parallel work item: small enough to balance 2 cores, large enough to amortise.
+BAND_ROWS = 8
+# Maximum vertices of a triangle clipped by 6 planes (3 + 6) and sub-triangles of its fan.
+MAX_CLIP_VERTS = 9
+MAX_SUBTRIS = MAX_CLIP_VERTS - 2
+
+
+@dataclass
+class RasterResult:
+    """What one rasterization pass produces, all (H, W) with row 0 at the top.
+
+    depth: float32 window depth in [0, 1] of the nearest surface, 1.0 where nothing was drawn.
+    second_depth: float32 window depth of the second-nearest surface, 1.0 where fewer than two.
+    linear_depth: float32 view-space distance along the view axis (-z_view, world units) of
+        the nearest surface, +inf where nothing was drawn.
+    triangle_id: int32 index of the nearest triangle in the input, -1 where nothing was drawn.
+    """
+
+    depth: np.ndarray
+    second_depth: np.ndarray
+    linear_depth: np.ndarray
+    triangle_id: np.ndarray
+
+
+@njit(cache=True)
+def _clip_triangle(tri, m, gx, gy, out):
+    """Clip one world-space triangle in homogeneous clip space; returns the vertex count.
+
+    ``out`` (MAX_CLIP_VERTS, 4) receives the clip-space polygon (x, y, z, w). The planes are
+    z >= -w (near), z <= w (far) and |x| <= gx*w, |y| <= gy*w (guard band).
+    """
+    buf_a = np.empty((MAX_CLIP_VERTS, 4))
+    buf_b = np.empty((MAX_CLIP_VERTS, 4))
+    for i in range(3):
+        for r in range(4):
+            buf_a[i, r] = m[r, 0] * tri[i, 0] + m[r, 1] * tri[i, 1] + m[r, 2] * tri[i, 2] + m[r, 3]
+    n = 3
+    # (coefficients of x, y, z, w) of each plane: inside when the dot product is >= 0.
+    for plane in range(6):
+        if plane == 0:
+            px, py, pz, pw = 0.0, 0.0, 1.0, 1.0
+        elif plane == 1:
+            px, py, pz, pw = 0.0, 0.0, -1.0, 1.0
+        elif plane == 2:
+            px, py, pz, pw = 1.0, 0.0, 0.0, gx
+        elif plane == 3:
+            px, py, pz, pw = -1.0, 0.0, 0.0, gx
+        elif plane == 4:
+            px, py, pz, pw = 0.0, 1.0, 0.0, gy
+        else:
+            px, py, pz, pw = 0.0, -1.0, 0.0, gy
+        src = buf_a if plane % 2 == 0 else buf_b
+        dst = buf_b if plane % 2 == 0 else buf_a
+        all_inside = True
+        for i in range(n):
+            if px * src[i, 0] + py * src[i, 1] + pz * src[i, 2] + pw * src[i, 3] < 0.0:
+                all_inside = False
+        if all_inside:
+            for i in range(n):
+                for r in range(4):
+                    dst[i, r] = src[i, r]
+            continue
+        k = 0
+        for i in range(n):
+            j = (i + 1) % n
+            di = px * src[i, 0] + py * src[i, 1] + pz * src[i, 2] + pw * src[i, 3]
+            dj = px * src[j, 0] + py * src[j, 1] + pz * src[j, 2] + pw * src[j, 3]
+            if di >= 0.0:
+                for r in range(4):
+                    dst[k, r] = src[i, r]
+                k += 1
+            if (di >= 0.0) != (dj >= 0.0):
+                # Interpolate from the inside vertex to the outside one, so the two triangles
+                # sharing this edge compute the very same intersection point.
+                if di >= 0.0:
+                    t = di / (di - dj)
+                    for r in range(4):
+                        dst[k, r] = src[i, r] + t * (src[j, r] - src[i, r])
+                else:
+                    t = dj / (dj - di)
+                    for r in range(4):
+                        dst[k, r] = src[j, r] + t * (src[i, r] - src[j, r])
+                k += 1
+        n = k
+        if n < 3:
+            return 0
+    final = buf_a  # six planes: the last one wrote into buf_a
+    for i in range(n):
+        for r in range(4):
+            out[i, r] = final[i, r]
+    return n
+
+
+@njit(cache=True)
+def _snap_polygon(poly, n, width, height, xs, ys, zs):
+    """Perspective divide + viewport transform of a clipped polygon, snapped to subpixels."""
+    for i in range(n):
+        w = poly[i, 3]
+        x_ndc = poly[i, 0] / w
+        y_ndc = poly[i, 1] / w
+        z_ndc = poly[i, 2] / w
+        # Row 0 is the top of the image: window y grows downwards from NDC y = +1.
+        xs[i] = np.int64(np.round((x_ndc + 1.0) * 0.5 * width * SUBPIXEL))
+        ys[i] = np.int64(np.round((1.0 - y_ndc) * 0.5 * height * SUBPIXEL))
+        zs[i] = 0.5 * z_ndc + 0.5
+
+
+@njit(cache=True)
+def _emit_fan(xs, ys, zs, n, tri_index, sub_x, sub_y, sub_z, sub_tri, start):
+    """Write the non-degenerate fan triangles of a snapped polygon from slot ``start``.
+
+    Each is stored with positive signed area (vertices swapped if needed: no culling).
+    Returns the number written (or the number that would be written if ``sub_x`` is empty).
+    """
+    count = 0
+    for k in range(1, n - 1):
+        x0, y0, x1, y1, x2, y2 = xs[0], ys[0], xs[k], ys[k], xs[k + 1], ys[k + 1]
+        area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+        if area == 0:
+            continue
+        if sub_x.shape[0] > 0:
+            s = start + count
+            a, b = (k, k + 1) if area > 0 else (k + 1, k)
+            sub_x[s, 0], sub_x[s, 1], sub_x[s, 2] = xs[0], xs[a], xs[b]
+            sub_y[s, 0], sub_y[s, 1], sub_y[s, 2] = ys[0], ys[a], ys[b]
+            sub_z[s, 0], sub_z[s, 1], sub_z[s, 2] = zs[0], zs[a], zs[b]
+            sub_tri[s] = tri_index
+        count += 1
+    return count
+
+
+@njit(cache=True, parallel=True)
+def _setup_kernel(triangles, clip_from_world, width, height, gx, gy, counts, offsets,
+                  sub_x, sub_y, sub_z, sub_tri, count_only):
+    """Clip and snap every triangle; first call counts sub-triangles, second call writes them."""
+    for t in prange(triangles.shape[0]):
+        poly = np.empty((MAX_CLIP_VERTS, 4))
+        xs = np.empty(MAX_CLIP_VERTS, dtype=np.int64)
+        ys = np.empty(MAX_CLIP_VERTS, dtype=np.int64)
+        zs = np.empty(MAX_CLIP_VERTS)
+        n = _clip_triangle(triangles[t], clip_from_world, gx, gy, poly)
+        if n < 3:
+            continue
+        _snap_polygon(poly, n, width, height, xs, ys, zs)
+        if count_only:
+            counts[t] = _emit_fan(xs, ys, zs, n, t, sub_x, sub_y, sub_z, sub_tri, 0)
+        else:
+            _emit_fan(xs, ys, zs, n, t, sub_x, sub_y, sub_z, sub_tri, offsets[t])
+
+
+@njit(cache=True)
+def _bin_kernel(sub_y, height, band_rows):
+    """Assign sub-triangles to the row bands their rows overlap, preserving input order."""
+    n_bands = (height + band_rows - 1) // band_rows
+    n = sub_y.shape[0]
+    first = np.empty(n, dtype=np.int64)
+    last = np.empty(n, dtype=np.int64)
+    band_count = np.zeros(n_bands + 1, dtype=np.int64)
+    for s in range(n):
+        ymin = min(sub_y[s, 0], min(sub_y[s, 1], sub_y[s, 2]))
+        ymax = max(sub_y[s, 0], max(sub_y[s, 1], sub_y[s, 2]))
+        # Rows whose centres (r + 0.5) lie in [ymin, ymax].
+        r0 = max((ymin - HALF_PIXEL + SUBPIXEL - 1) // SUBPIXEL, 0)
+        r1 = min((ymax - HALF_PIXEL) // SUBPIXEL, height - 1)
+        if r1 < r0:
+            first[s], last[s] = 1, 0
+            continue
+        first[s], last[s] = r0 // band_rows, r1 // band_rows
+        for b in range(first[s], last[s] + 1):
+            band_count[b + 1] += 1
+    for b in range(n_bands):
+        band_count[b + 1] += band_count[b]
+    fill = band_count[:-1].copy()
+    items = np.empty(band_count[n_bands], dtype=np.int64)
+    for s in range(n):
+        for b in range(first[s], last[s] + 1):
+            items[fill[b]] = s
+            fill[b] += 1
+    return band_count, items
+
+
+@njit(cache=True)
+def _ceil_div(a, b):
+    """ceil(a / b) for int64 with b > 0."""
+    return -((-a) // b)
+
+
+@njit(cache=True)
+def _linear_from_window(d, m22, m23, m32, m33):
+    """Distance along the view axis (-z_view) of window depth ``d`` under a GL projection."""
+    z_ndc = 2.0 * d - 1.0
+    z_view = (m23 - z_ndc * m33) / (z_ndc * m32 - m22)
+    return -z_view
+
+
+@njit(cache=True)
+def _raster_band(band, band_rows, width, height, items, start, stop, sub_x, sub_y, sub_z, sub_tri,
+                 depth, second_depth, linear_depth, tri_id, proj):
+    """Rasterize the sub-triangles ``items[start:stop]`` into the rows of one band.
+
+    For each row of a triangle the covered columns are found exactly from the three integer
+    edge functions E(p) = (b - a) x (p - a), which are linear in the pixel centre's x.
+    """
+    row_lo = band * band_rows
+    row_hi = min(row_lo + band_rows, height) - 1
+    for item in range(start, stop):
+        s = items[item]
+        x0, x1, x2 = sub_x[s, 0], sub_x[s, 1], sub_x[s, 2]
+        y0, y1, y2 = sub_y[s, 0], sub_y[s, 1], sub_y[s, 2]
+        z0, z1, z2 = sub_z[s, 0], sub_z[s, 1], sub_z[s, 2]
+        tid = sub_tri[s]
+        fx0, fy0 = np.float64(x0), np.float64(y0)
+        area = np.float64((x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0))
+        dzdx = ((z1 - z0) * (y2 - y0) - (z2 - z0) * (y1 - y0)) / area
+        dzdy = ((x1 - x0) * (z2 - z0) - (x2 - x0) * (z1 - z0)) / area
+        ymin = min(y0, min(y1, y2))
+        ymax = max(y0, max(y1, y2))
+        r0 = max((ymin - HALF_PIXEL + SUBPIXEL - 1) // SUBPIXEL, row_lo)
+        r1 = min((ymax - HALF_PIXEL) // SUBPIXEL, row_hi)
+        for row in range(r0, r1 + 1):
+            py = np.int64(row) * SUBPIXEL + HALF_PIXEL
+            col_lo = np.int64(0)
+            col_hi = np.int64(width - 1)
+            for e in range(3):
+                if e == 0:
+                    ax, ay, bx, by = x0, y0, x1, y1
+                elif e == 1:
+                    ax, ay, bx, by = x1, y1, x2, y2
+                else:
+                    ax, ay, bx, by = x2, y2, x0, y0
+                dx = bx - ax
+                dy = by - ay
+                # Top-left rule (y down, positive area): a top edge is horizontal going right,
+                # a left edge goes up. Pixel centres on other edges are excluded (E >= 1).
+                threshold = 0 if (dy < 0 or (dy == 0 and dx > 0)) else 1
+                # E(px) = dx * (py - ay) - dy * (px - ax) >= threshold, i.e. -dy * px >= rhs.
+                rhs = threshold - dx * (py - ay) - dy * ax
+                if dy == 0:
+                    if rhs > 0:
+                        col_hi = np.int64(-1)
+                elif dy < 0:
+                    # px >= rhs / (-dy); px = col * SUBPIXEL + HALF_PIXEL
+                    px_min = _ceil_div(rhs, -dy)
+                    col_lo = max(col_lo, _ceil_div(px_min - HALF_PIXEL, SUBPIXEL))
+                else:
+                    # px <= -rhs / dy
+                    px_max = (-rhs) // dy
+                    col_hi = min(col_hi, (px_max - HALF_PIXEL) // SUBPIXEL)
+            fpy = np.float64(py) - fy0
+            for col in range(col_lo, col_hi + 1):
+                fpx = np.float64(col * SUBPIXEL + HALF_PIXEL) - fx0
+                z64 = z0 + dzdx * fpx + dzdy * fpy
+                z64 = min(max(z64, 0.0), 1.0)
+                z = np.float32(z64)
+                d = depth[row, col]
+                if z < d or (z == d and tid < tri_id[row, col]):
+                    second_depth[row, col] = d
+                    depth[row, col] = z
+                    tri_id[row, col] = tid
+                    linear_depth[row, col] = np.float32(
+                        _linear_from_window(z64, proj[0], proj[1], proj[2], proj[3]))
+                elif z < second_depth[row, col]:
+                    second_depth[row, col] = z
+
+
+@njit(cache=True, parallel=True)
+def _raster_kernel(band_start, items, band_rows, width, height, sub_x, sub_y, sub_z, sub_tri,
+                   depth, second_depth, linear_depth, tri_id, proj):
+    n_bands = band_start.shape[0] - 1
+    for band in prange(n_bands):
+        _raster_band(band, band_rows, width, height, items, band_start[band], band_start[band + 1],
+                     sub_x, sub_y, sub_z, sub_tri, depth, second_depth, linear_depth, tri_id, proj)
+
+
+def _check_matrix(name, matrix):
+    m = np.asarray(matrix, dtype=np.float64)
+    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+        raise ParameterError(f"{name} must be a finite 4x4 matrix")
+    return m
+
+
+def _check_raster_inputs(triangles, width, height):
+    if not isinstance(triangles, np.ndarray) or triangles.ndim != 3 or triangles.shape[1:] != (3, 3):
+        raise ParameterError(f"triangles must be a (T, 3, 3) array, got shape {np.shape(triangles)}")
+    for name, side in (("width", width), ("height", height)):
+        if int(side) != side or not 1 <= side <= MAX_RASTER_SIDE:
+            raise ParameterError(f"{name} must be an integer in [1, {MAX_RASTER_SIDE}], got {side}")
+    tris = np.ascontiguousarray(triangles, dtype=np.float64)
+    if not np.all(np.isfinite(tris)):
+        bad = int(np.flatnonzero(~np.all(np.isfinite(tris), axis=(1, 2)))[0])
+        raise ParameterError(f"triangle {bad} has a NaN or infinite vertex")
+    return tris
+
+
+def rasterize(triangles: np.ndarray, view_from_world: np.ndarray, clip_from_view: np.ndarray,
+              width: int, height: int) -> RasterResult:
+    """Rasterize a world-space triangle soup into a (height, width) z-buffer.
+
+    Args:
+        triangles: (T, 3, 3) float array, world-space vertex positions of each triangle.
+            Both windings are drawn (no culling).
+        view_from_world: 4x4 view matrix (column vectors), e.g. gluLookAt's.
+        clip_from_view: 4x4 gluPerspective or glOrtho projection to OpenGL clip space; its
+            third and fourth rows also turn window depth back into linear depth.
+        width, height: image size in pixels.
+
+    Returns:
+        A :class:`RasterResult`; ``triangle_id`` indexes ``triangles``.
+    """
+    tris = _check_raster_inputs(triangles, width, height)
+    view = _check_matrix("view_from_world", view_from_world)
+    proj = _check_matrix("clip_from_view", clip_from_view)
+    m = proj @ view
+    width, height = int(width), int(height)
+    # Guard band in NDC units per axis (GUARD_BAND_PX pixels beyond the viewport centre).
+    gx = GUARD_BAND_PX / (0.5 * width)
+    gy = GUARD_BAND_PX / (0.5 * height)
+    n_tris = tris.shape[0]
+    counts = np.zeros(n_tris, dtype=np.int64)
+    empty_i = np.empty((0, 3), dtype=np.int64)
+    empty_f = np.empty((0, 3), dtype=np.float64)
+    empty_t = np.empty(0, dtype=np.int32)
+    _setup_kernel(tris, m, width, height, gx, gy, counts, counts, empty_i, empty_i, empty_f, empty_t, True)
+    offsets = np.zeros(n_tris, dtype=np.int64)
+    if n_tris:
+        np.cumsum(counts[:-1], out=offsets[1:])
+    n_sub = int(counts.sum())
+    sub_x = np.empty((n_sub, 3), dtype=np.int64)
+    sub_y = np.empty((n_sub, 3), dtype=np.int64)
+    sub_z = np.empty((n_sub, 3), dtype=np.float64)
+    sub_tri = np.empty(n_sub, dtype=np.int32)
+    if n_sub:
+        _setup_kernel(tris, m, width, height, gx, gy, counts, offsets, sub_x, sub_y, sub_z, sub_tri, False)
+    band_start, items = _bin_kernel(sub_y, height, BAND_ROWS)
+
+    depth = np.ones((height, width), dtype=np.float32)
+    second_depth = np.ones((height, width), dtype=np.float32)
+    linear_depth = np.full((height, width), np.inf, dtype=np.float32)
+    tri_id = np.full((height, width), -1, dtype=np.int32)
+    depth_coeffs = np.array([proj[2, 2], proj[2, 3], proj[3, 2], proj[3, 3]])
+    _raster_kernel(band_start, items, BAND_ROWS, width, height, sub_x, sub_y, sub_z, sub_tri,
+                   depth, second_depth, linear_depth, tri_id, depth_coeffs)
+    return RasterResult(depth, second_depth, linear_depth, tri_id)

@@ -1,0 +1,737 @@
+"""Shadow visibility techniques: G-buffer + shadow map -> (H, W) float32 visibility, 1 = lit.
+
+Every technique is a Numba kernel over the whole G-buffer (rows in parallel) next to a
+thin wrapper; ``visibility(gb, sm, name, **params)`` checks the name and parameters
+against ``TECHNIQUES``, the one table of parameters, defaults, ranges and units.
+
+Depth units: "window" parameters are in window depth [0, 1] of the light's projection;
+"world" parameters in world units; "texels" in shadow-map texels. A receiver is lit when
+``receiver_depth - bias <= stored_depth``. Points outside the light frustum are lit and
+lookups off a spot/directional map are lit and never blockers (docs/techniques.md).
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit, prange
+
+from .errors import ParameterError, closest
+from .lightspace import (DIRECTIONAL, POINT, face_of_point, in_depth_range, light_arrays, pixel_hash,
+                         project_in_face, receiver_depth_at_tap, resolve_texel)
+
+
+class ShadowlabWarning(UserWarning):
+    """A technique's assumption does not hold for this scene (the result is still computed)."""
+
+
+# ---------------------------------------------------------------------------------------
+# Parameters
+
+
+@dataclass(frozen=True)
+class Param:
+    default: object
+    unit: str
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    choices: tuple | None = None
+    odd: bool = False
+    integer: bool = False
+    boolean: bool = False
+
+
+BIAS_PARAMS = {
+    "constant_bias": Param(0.0, "window depth", "constant depth bias subtracted from the receiver", lo=0.0),
+    "slope_bias": Param(0.0, "window depth", "slope-scaled bias: times (1 - n.l) or tan(theta), see slope_mode", lo=0.0),
+    "slope_mode": Param("one_minus_ndotl", "-", "'one_minus_ndotl': max(slope*(1-n.l), constant); "
+                        "'tan': constant + slope*tan(theta)", choices=("one_minus_ndotl", "tan")),
+    "max_bias": Param(0.01, "window depth", "upper clamp of the total bias", lo=0.0),
+    "normal_offset": Param(0.0, "texels", "move the lookup point along the geometric normal by this many "
+                           "texels' world size at the receiver", lo=0.0),
+}
+PATTERN_PARAMS = {
+    "samples": Param(16, "taps", "number of taps of a 'poisson' or 'vogel' kernel", lo=1, integer=True),
+    "rotate": Param(True, "-", "rotate the tap pattern per pixel by a hash of the pixel (deterministic)", boolean=True),
+    "seed": Param(0, "-", "seed of the per-pixel rotation hash", lo=0, integer=True),
+}
+
+TECHNIQUE_PARAMS = {
+    "hard": {},
+    "bias": dict(BIAS_PARAMS, constant_bias=Param(0.0005, "window depth", BIAS_PARAMS["constant_bias"].doc, lo=0.0),
+                 slope_bias=Param(0.002, "window depth", BIAS_PARAMS["slope_bias"].doc, lo=0.0)),
+    "second_depth": {
+        "variant": Param("midpoint", "-", "'midpoint' (Woo: compare with the mean of the first and second "
+                         "depths) or 'second' (Wang & Molnar: compare with the second depth)",
+                         choices=("midpoint", "second")),
+        "constant_bias": BIAS_PARAMS["constant_bias"],
+    },
+    "pcf": dict(BIAS_PARAMS, **{
+        "kernel": Param("box", "-", "'box' (N x N texels), 'poisson', 'vogel' (disk taps) or 'bilinear' "
+                        "(2 x 2 weighted, as GPU hardware PCF)", choices=("box", "poisson", "vogel", "bilinear")),
+        "size": Param(3, "texels", "side N of the box kernel (odd)", lo=1, integer=True, odd=True),
+        "radius": Param(1.5, "texels", "radius of a 'poisson' or 'vogel' kernel", lo=0.0),
+        "receiver_plane": Param(False, "-", "compare each tap with the receiver's tangent plane "
+                                "(receiver-plane depth bias)", boolean=True),
+        "constant_bias": Param(0.0005, "window depth", BIAS_PARAMS["constant_bias"].doc, lo=0.0),
+        "slope_bias": Param(0.002, "window depth", BIAS_PARAMS["slope_bias"].doc, lo=0.0),
+    }, **PATTERN_PARAMS),
+    "pcss": {
+        "light_size": Param(None, "world / degrees", "area light width (spot, world units), diameter "
+                            "(point) or angular width in degrees (directional); default: the scene's", lo=0.0),
+        "blocker_samples": Param(16, "taps", "blocker-search taps", lo=1, integer=True),
+        "filter_samples": Param(16, "taps", "filtering taps", lo=1, integer=True),
+        "search": Param("similar_triangles", "-", "blocker-search region: 'similar_triangles' from the "
+                        "light size and receiver depth, or 'fixed' (search_radius)",
+                        choices=("similar_triangles", "fixed")),
+        "search_radius": Param(8.0, "texels", "half width of the 'fixed' search region", lo=0.0, lo_open=True),
+        "max_search_radius": Param(256.0, "texels", "clamp of the search half width", lo=0.0, lo_open=True),
+        "max_filter_radius": Param(256.0, "texels", "clamp of the filter half width", lo=0.0, lo_open=True),
+        "blocker_bias": Param(0.0, "world", "linear-depth bias of the blocker test", lo=0.0),
+        "receiver_plane": Param(True, "-", "receiver-plane depth bias in search and filter", boolean=True),
+        "normal_offset": Param(1.0, "texels", BIAS_PARAMS["normal_offset"].doc, lo=0.0),
+        "linear_bias": Param(0.0, "world", "linear-depth bias of the filter comparisons", lo=0.0),
+        "rotate": PATTERN_PARAMS["rotate"],
+        "seed": PATTERN_PARAMS["seed"],
+    },
+    "vsm": {
+        "blur": Param(5, "texels", "width of the separable prefilter (odd; 1 = none)", lo=1, integer=True, odd=True),
+        "filter": Param("box", "-", "prefilter shape", choices=("box", "gaussian")),
+        "min_variance": Param(1e-6, "normalised depth^2", "variance floor against numerical acne", lo=0.0),
+        "light_bleed_reduction": Param(0.2, "-", "cut the Chebyshev tail: p' = clamp((p - a)/(1 - a))",
+                                       lo=0.0, hi=0.999),
+    },
+    "esm": {
+        "blur": Param(5, "texels", "width of the separable prefilter (odd; 1 = none)", lo=1, integer=True, odd=True),
+        "filter": Param("box", "-", "prefilter shape", choices=("box", "gaussian")),
+        "exponent": Param(80.0, "1 / normalised depth", "ESM sharpness c in exp(-c (d - z))", lo=0.0, lo_open=True,
+                          hi=200.0),
+    },
+}
+PCSS_HIGH_PRESET = {"blocker_samples": 32, "filter_samples": 64}
+
+
+def technique_names():
+    return tuple(TECHNIQUE_PARAMS)
+
+
+def check_params(name: str, params: dict) -> dict:
+    """Validate a technique name and its parameters; returns the full parameter set with defaults."""
+    if name not in TECHNIQUE_PARAMS:
+        raise ParameterError(f"unknown technique '{name}'{closest(name, TECHNIQUE_PARAMS)}; "
+                             f"choose one of {', '.join(TECHNIQUE_PARAMS)}")
+    spec = TECHNIQUE_PARAMS[name]
+    out = {}
+    for key, value in params.items():
+        if key not in spec:
+            known = ", ".join(spec) or "none"
+            raise ParameterError(f"technique '{name}' has no parameter '{key}'{closest(key, spec)}; "
+                                 f"its parameters: {known}")
+        out[key] = _check_value(name, key, spec[key], value)
+    for key, p in spec.items():
+        out.setdefault(key, p.default)
+    return out
+
+
+def _check_value(name, key, p: Param, value):
+    where = f"{name}.{key}"
+    if p.choices is not None:
+        if value not in p.choices:
+            raise ParameterError(f"{where} must be one of {', '.join(p.choices)}, got {value!r}"
+                                 f"{closest(value, p.choices)}")
+        return value
+    if p.boolean:
+        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0"):
+            return value.lower() in ("true", "1")
+        if not isinstance(value, bool):
+            raise ParameterError(f"{where} must be true or false, got {value!r}")
+        return value
+    if value is None and p.default is None:
+        return None
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{where} must be a number ({p.unit}), got {value!r}") from None
+    if isinstance(value, bool) or not math.isfinite(number):
+        raise ParameterError(f"{where} must be a finite number ({p.unit}), got {value!r}")
+    if p.integer:
+        if not number.is_integer():
+            raise ParameterError(f"{where} must be an integer, got {value!r}")
+        number = int(number)
+    if p.lo is not None and (number < p.lo or (p.lo_open and number == p.lo)):
+        raise ParameterError(f"{where} must be {'>' if p.lo_open else '>='} {p.lo} ({p.unit}), got {value!r}")
+    if p.hi is not None and number > p.hi:
+        raise ParameterError(f"{where} must be <= {p.hi} ({p.unit}), got {value!r}")
+    if p.odd and number % 2 != 1:
+        raise ParameterError(f"{where} must be odd, got {value!r}")
+    return number
+
+
+def check_scene_params(params: dict, where: str) -> None:
+    """Validate a scene file's ``params`` table: {technique: {parameter: value}}."""
+    for name, values in params.items():
+        if name not in TECHNIQUE_PARAMS:
+            raise ParameterError(f"{where}: unknown technique '{name}'{closest(name, TECHNIQUE_PARAMS)}")
+        if not isinstance(values, dict):
+            raise ParameterError(f"{where}.{name}: must be a table of parameter -> value")
+        try:
+            check_params(name, values)
+        except ParameterError as exc:
+            raise ParameterError(f"{where}: {exc}") from None
+
+
+# ---------------------------------------------------------------------------------------
+# Shared per-pixel steps
+
+
+@njit(cache=True)
+def _light_direction(ltype, light_pos, views_inv, x, y, z):
+    """Unit vector from world point (x, y, z) towards the light."""
+    if ltype == DIRECTIONAL:
+        # The directional light shines along the shadow camera's -Z (view axis).
+        return views_inv[0, 0, 2], views_inv[0, 1, 2], views_inv[0, 2, 2]
+    dx, dy, dz = light_pos[0] - x, light_pos[1] - y, light_pos[2] - z
+    n = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if n == 0.0:
+        return 0.0, 0.0, 1.0
+    return dx / n, dy / n, dz / n
+
+
+@njit(cache=True)
+def _slope_bias(cos_theta, constant, slope, mode_tan, max_bias):
+    """Depth bias for a surface whose normal makes angle theta with the light direction."""
+    c = min(max(cos_theta, 0.0), 1.0)
+    if mode_tan:
+        tan_theta = math.sqrt(max(1.0 - c * c, 0.0)) / max(c, 1e-6)
+        bias = constant + slope * tan_theta
+    else:
+        bias = max(slope * (1.0 - c), constant)
+    return min(bias, max_bias)
+
+
+@njit(cache=True)
+def _lookup_point(views, views_inv, proj, ltype, light_pos, resolution, texel_factor, normal_offset,
+                  x, y, z, nx, ny, nz):
+    """The (normal-offset) lookup point of a receiver: world (qx, qy, qz) and its face."""
+    if normal_offset > 0.0:
+        face = face_of_point(ltype, light_pos, x, y, z)
+        u, v, d, lin, ok = project_in_face(views, proj, face, resolution, x, y, z)
+        texel = texel_factor if ltype == DIRECTIONAL else texel_factor * max(lin, 0.0)
+        x, y, z = x + nx * normal_offset * texel, y + ny * normal_offset * texel, z + nz * normal_offset * texel
+    return x, y, z, face_of_point(ltype, light_pos, x, y, z)
+
+
+# ---------------------------------------------------------------------------------------
+# hard / bias / pcf: depth-comparison techniques sharing one kernel
+
+
+KERNEL_CODES = {"single": 0, "box": 1, "poisson": 2, "vogel": 3, "bilinear": 4}
+
+
+@njit(cache=True)
+def _compare(depth_map, views, views_inv, proj, ltype, resolution, face, u, v, qx, qy, qz, nx, ny, nz,
+             receiver_depth, bias, use_plane):
+    """1.0 if the receiver is lit at map position (u, v), judged by the texel there."""
+    tap_face, row, col, ok = resolve_texel(views, views_inv, proj, ltype, face, resolution, u, v)
+    if not ok:
+        return 1.0
+    d = receiver_depth
+    if use_plane or tap_face != face:
+        d = receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, u, v, tap_face,
+                                  qx, qy, qz, nx, ny, nz, use_plane, False)
+        if d != d:  # NaN: not comparable in that face
+            return 1.0
+    return 1.0 if d - bias <= depth_map[tap_face, row, col] else 0.0
+
+
+@njit(cache=True, parallel=True)
+def _comparison_kernel(position, gnormal, mask, depth_map, views, views_inv, proj, ltype, light_pos,
+                       texel_factor, kernel, size, taps, rotate, seed, constant, slope, mode_tan, max_bias,
+                       normal_offset, use_plane, out):
+    height, width = mask.shape
+    resolution = depth_map.shape[1]
+    half = (size - 1) // 2
+    for row in prange(height):
+        for col in range(width):
+            if not mask[row, col]:
+                out[row, col] = 1.0
+                continue
+            x, y, z = np.float64(position[row, col, 0]), np.float64(position[row, col, 1]), np.float64(position[row, col, 2])
+            nx, ny, nz = np.float64(gnormal[row, col, 0]), np.float64(gnormal[row, col, 1]), np.float64(gnormal[row, col, 2])
+            qx, qy, qz, face = _lookup_point(views, views_inv, proj, ltype, light_pos, resolution, texel_factor,
+                                             normal_offset, x, y, z, nx, ny, nz)
+            u, v, d, lin, ok = project_in_face(views, proj, face, resolution, qx, qy, qz)
+            if not ok or not in_depth_range(d) or (ltype != POINT and not (0.0 <= u < resolution and 0.0 <= v < resolution)):
+                out[row, col] = 1.0  # outside the light frustum: lit
+                continue
+            lx, ly, lz = _light_direction(ltype, light_pos, views_inv, x, y, z)
+            bias = _slope_bias(nx * lx + ny * ly + nz * lz, constant, slope, mode_tan, max_bias)
+            if kernel == 0:
+                vis = _compare(depth_map, views, views_inv, proj, ltype, resolution, face, u, v, qx, qy, qz,
+                               nx, ny, nz, d, bias, use_plane)
+            elif kernel == 1:
+                # N x N texels centred on the receiver's texel: the lecture's PCF.
+                cu = math.floor(u) + 0.5
+                cv = math.floor(v) + 0.5
+                acc = 0.0
+                for j in range(-half, half + 1):
+                    for i in range(-half, half + 1):
+                        acc += _compare(depth_map, views, views_inv, proj, ltype, resolution, face, cu + i, cv + j,
+                                        qx, qy, qz, nx, ny, nz, d, bias, use_plane)
+                vis = acc / (size * size)
+            elif kernel == 4:
+                # GPU hardware PCF: the four nearest texel centres, bilinearly weighted.
+                bu = u - 0.5
+                bv = v - 0.5
+                iu = math.floor(bu)
+                iv = math.floor(bv)
+                fu = bu - iu
+                fv = bv - iv
+                c00 = _compare(depth_map, views, views_inv, proj, ltype, resolution, face, iu + 0.5, iv + 0.5,
+                               qx, qy, qz, nx, ny, nz, d, bias, use_plane)
+                c10 = _compare(depth_map, views, views_inv, proj, ltype, resolution, face, iu + 1.5, iv + 0.5,
+                               qx, qy, qz, nx, ny, nz, d, bias, use_plane)
+                c01 = _compare(depth_map, views, views_inv, proj, ltype, resolution, face, iu + 0.5, iv + 1.5,
+                               qx, qy, qz, nx, ny, nz, d, bias, use_plane)
+                c11 = _compare(depth_map, views, views_inv, proj, ltype, resolution, face, iu + 1.5, iv + 1.5,
+                               qx, qy, qz, nx, ny, nz, d, bias, use_plane)
+                vis = (c00 * (1 - fu) + c10 * fu) * (1 - fv) + (c01 * (1 - fu) + c11 * fu) * fv
+            else:
+                angle = 2.0 * math.pi * pixel_hash(row, col, seed) if rotate else 0.0
+                ca, sa = math.cos(angle), math.sin(angle)
+                acc = 0.0
+                for k in range(taps.shape[0]):
+                    tu = taps[k, 0] * ca - taps[k, 1] * sa
+                    tv = taps[k, 0] * sa + taps[k, 1] * ca
+                    acc += _compare(depth_map, views, views_inv, proj, ltype, resolution, face,
+                                    u + tu, v + tv, qx, qy, qz, nx, ny, nz, d, bias, use_plane)
+                vis = acc / taps.shape[0]
+            out[row, col] = vis
+
+
+def vogel_disk(count: int, radius: float = 1.0) -> np.ndarray:
+    """(count, 2) Vogel (golden-angle) spiral taps filling a disk of ``radius`` evenly."""
+    golden_angle = math.pi * (3.0 - math.sqrt(5.0))
+    i = np.arange(count, dtype=np.float64)
+    r = np.sqrt((i + 0.5) / count) * radius
+    theta = i * golden_angle
+    return np.stack([r * np.cos(theta), r * np.sin(theta)], axis=1)
+
+
+# Fixed seed of the Poisson-disk dart throwing: the pattern is part of the documented output.
+POISSON_SEED = 20260101
+
+
+def poisson_disk(count: int, radius: float = 1.0) -> np.ndarray:
+    """(count, 2) Poisson-disk taps in a disk of ``radius``: best-candidate dart throwing
+    (Mitchell) with a fixed seed, so the pattern is the same on every machine."""
+    rng = np.random.default_rng(POISSON_SEED + count)
+    points = np.zeros((0, 2))
+    candidates_per_point = 16
+    while len(points) < count:
+        r = np.sqrt(rng.random(candidates_per_point))
+        t = rng.random(candidates_per_point) * 2 * math.pi
+        cand = np.stack([r * np.cos(t), r * np.sin(t)], axis=1)
+        if len(points) == 0:
+            best = cand[0]
+        else:
+            dist = np.min(np.linalg.norm(cand[:, None, :] - points[None, :, :], axis=2), axis=1)
+            best = cand[int(np.argmax(dist))]
+        points = np.vstack([points, best])
+    return points * radius
+
+
+def grid_taps(count: int) -> np.ndarray:
+    """(n*n, 2) centres of an n x n grid of strata of [-1, 1]^2, n = round(sqrt(count))."""
+    n = max(int(round(math.sqrt(count))), 1)
+    c = (np.arange(n) + 0.5) / n * 2.0 - 1.0
+    gu, gv = np.meshgrid(c, c)
+    return np.stack([gu.ravel(), gv.ravel()], axis=1)
+
+
+def _check_inputs(gb, sm):
+    from .buffers import GBuffer, ShadowMap
+
+    if not isinstance(gb, GBuffer):
+        raise ParameterError(f"expected a GBuffer, got {type(gb).__name__}")
+    if not isinstance(sm, ShadowMap):
+        raise ParameterError(f"expected a ShadowMap, got {type(sm).__name__}")
+
+
+def _comparison(gb, sm, kernel, size=1, taps=None, rotate=False, seed=0, constant_bias=0.0, slope_bias=0.0,
+                slope_mode="one_minus_ndotl", max_bias=0.01, normal_offset=0.0, receiver_plane=False):
+    views, views_inv, proj, ltype, light_pos = light_arrays(sm)
+    out = np.empty(gb.mask.shape, dtype=np.float32)
+    taps = np.zeros((1, 2)) if taps is None else np.ascontiguousarray(taps, dtype=np.float64)
+    _comparison_kernel(gb.position, gb.geometric_normal, gb.mask, sm.depth, views, views_inv, proj, ltype,
+                       light_pos, 2.0 / (proj[0, 0] * sm.resolution), KERNEL_CODES[kernel], int(size), taps,
+                       bool(rotate), int(seed), float(constant_bias), float(slope_bias), slope_mode == "tan",
+                       float(max_bias), float(normal_offset), bool(receiver_plane), out)
+    return out
+
+
+def hard(gb, sm):
+    """The plain two-pass shadow test of the lecture: lit iff receiver depth <= stored depth (no bias)."""
+    return _comparison(gb, sm, "single")
+
+
+def bias(gb, sm, constant_bias, slope_bias, slope_mode, max_bias, normal_offset):
+    """Hard shadows with constant, slope-scaled and normal-offset bias (combinable)."""
+    return _comparison(gb, sm, "single", constant_bias=constant_bias, slope_bias=slope_bias,
+                       slope_mode=slope_mode, max_bias=max_bias, normal_offset=normal_offset)
+
+
+def pcf(gb, sm, kernel, size, radius, samples, rotate, seed, receiver_plane, constant_bias, slope_bias,
+        slope_mode, max_bias, normal_offset):
+    """Percentage-closer filtering: the mean of the depth *comparisons* over a kernel of texels."""
+    taps = None
+    if kernel == "poisson":
+        taps = poisson_disk(samples, radius)
+    elif kernel == "vogel":
+        taps = vogel_disk(samples, radius)
+    if kernel in ("poisson", "vogel") and radius == 0:
+        kernel = "single"
+    if kernel == "box" and size == 1:
+        kernel = "single"
+    return _comparison(gb, sm, kernel, size=size, taps=taps, rotate=rotate, seed=seed, constant_bias=constant_bias,
+                       slope_bias=slope_bias, slope_mode=slope_mode, max_bias=max_bias, normal_offset=normal_offset,
+                       receiver_plane=receiver_plane)
+
+
+# ---------------------------------------------------------------------------------------
+# second-depth shadow mapping
+
+
+@njit(cache=True, parallel=True)
+def _second_depth_kernel(position, mask, depth_map, second_map, views, proj, ltype, light_pos, midpoint,
+                         constant, out):
+    height, width = mask.shape
+    resolution = depth_map.shape[1]
+    for row in prange(height):
+        for col in range(width):
+            if not mask[row, col]:
+                out[row, col] = 1.0
+                continue
+            x, y, z = np.float64(position[row, col, 0]), np.float64(position[row, col, 1]), np.float64(position[row, col, 2])
+            face = face_of_point(ltype, light_pos, x, y, z)
+            u, v, d, lin, ok = project_in_face(views, proj, face, resolution, x, y, z)
+            if not ok or not in_depth_range(d) or not (0.0 <= u < resolution and 0.0 <= v < resolution):
+                out[row, col] = 1.0
+                continue
+            r, c = int(v), int(u)
+            first = np.float64(depth_map[face, r, c])
+            second = np.float64(second_map[face, r, c])
+            threshold = 0.5 * (first + second) if midpoint else second
+            out[row, col] = 1.0 if d - constant <= threshold else 0.0
+
+
+def second_depth(gb, sm, variant, constant_bias):
+    """Second-depth shadow mapping: Woo's midpoint (default) or Wang & Molnar's second depth."""
+    if sm.open_casters:
+        warnings.warn(f"second_depth assumes closed casters, but {', '.join(sm.open_casters)} "
+                      f"{'is' if len(sm.open_casters) == 1 else 'are'} not watertight: expect light leaks "
+                      f"or acne on them", ShadowlabWarning, stacklevel=3)
+    views, views_inv, proj, ltype, light_pos = light_arrays(sm)
+    out = np.empty(gb.mask.shape, dtype=np.float32)
+    _second_depth_kernel(gb.position, gb.mask, sm.depth, sm.second_depth, views, proj, ltype, light_pos,
+                         variant == "midpoint", float(constant_bias), out)
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# PCSS
+
+
+@njit(cache=True, parallel=True)
+def _pcss_kernel(position, gnormal, mask, linear_map, views, views_inv, proj, ltype, light_pos, texel_factor,
+                 near, light_width, disk, search_fixed, search_radius, max_search, max_filter, min_blocker_depth,
+                 blocker_taps, filter_taps, blocker_bias, linear_bias, use_plane, normal_offset, rotate, seed, out):
+    height, width = mask.shape
+    resolution = linear_map.shape[1]
+    for row in prange(height):
+        for col in range(width):
+            if not mask[row, col]:
+                out[row, col] = 1.0
+                continue
+            x, y, z = np.float64(position[row, col, 0]), np.float64(position[row, col, 1]), np.float64(position[row, col, 2])
+            nx, ny, nz = np.float64(gnormal[row, col, 0]), np.float64(gnormal[row, col, 1]), np.float64(gnormal[row, col, 2])
+            qx, qy, qz, face = _lookup_point(views, views_inv, proj, ltype, light_pos, resolution, texel_factor,
+                                             normal_offset, x, y, z, nx, ny, nz)
+            u, v, d, z_receiver, ok = project_in_face(views, proj, face, resolution, qx, qy, qz)
+            if not ok or not in_depth_range(d) or (ltype != POINT and not (0.0 <= u < resolution and 0.0 <= v < resolution)):
+                out[row, col] = 1.0
+                continue
+            # Per-pixel decorrelation: rotate a disk pattern; shift a square grid within one
+            # stratum (a rotated square would no longer match the square light).
+            ca, sa, su, sv = 1.0, 0.0, 0.0, 0.0
+            if rotate:
+                h1 = pixel_hash(row, col, seed)
+                if disk:
+                    ca, sa = math.cos(2.0 * math.pi * h1), math.sin(2.0 * math.pi * h1)
+                else:
+                    h2 = pixel_hash(col, row, seed + 1)
+                    su = (h1 - 0.5) * 2.0 / math.sqrt(filter_taps.shape[0])
+                    sv = (h2 - 0.5) * 2.0 / math.sqrt(filter_taps.shape[0])
+            # Texels per world unit at linear depth z: perspective maps shrink with distance.
+            if ltype == DIRECTIONAL:
+                texels_per_world_at_receiver = 1.0 / texel_factor
+            else:
+                texels_per_world_at_receiver = 1.0 / (texel_factor * z_receiver)
+            # (1) Blocker search over the region through which the receiver sees the light.
+            if search_fixed:
+                search = search_radius
+            elif ltype == DIRECTIONAL:
+                search = (z_receiver - min_blocker_depth) * light_width * 0.5 * texels_per_world_at_receiver
+            else:
+                zb = max(min_blocker_depth, near)
+                search = 0.5 * light_width * (z_receiver - zb) / zb * texels_per_world_at_receiver
+            search = min(max(search, 0.0), max_search)
+            blocker_sum = 0.0
+            blocker_count = 0
+            for k in range(blocker_taps.shape[0]):
+                tu = u + search * (blocker_taps[k, 0] * ca - blocker_taps[k, 1] * sa)
+                tv = v + search * (blocker_taps[k, 0] * sa + blocker_taps[k, 1] * ca)
+                if search == 0.0 and k > 0:
+                    break  # a zero-size region is one texel
+                tap_face, r, c, tok = resolve_texel(views, views_inv, proj, ltype, face, resolution, tu, tv)
+                if not tok:
+                    continue
+                stored = np.float64(linear_map[tap_face, r, c])
+                zr = z_receiver
+                if use_plane or tap_face != face:
+                    zr = receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, tu, tv, tap_face,
+                                               qx, qy, qz, nx, ny, nz, use_plane, True)
+                    if zr != zr:
+                        continue
+                if stored < zr - blocker_bias:
+                    blocker_sum += stored
+                    blocker_count += 1
+            if blocker_count == 0:
+                out[row, col] = 1.0  # no blockers: fully lit
+                continue
+            d_blocker = blocker_sum / blocker_count
+            # (2) Penumbra width on the receiver (world units), by similar triangles.
+            if ltype == DIRECTIONAL:
+                penumbra_width = (z_receiver - d_blocker) * light_width
+            else:
+                penumbra_width = (z_receiver - d_blocker) * light_width / d_blocker
+            # (3) PCF over the penumbra projected into the map: a square (or disk) the light's shape.
+            radius = min(0.5 * penumbra_width * texels_per_world_at_receiver, max_filter)
+            if radius <= 0.0:
+                # A point light: the plain comparison with the receiver's own texel.
+                tap_face, r, c, tok = resolve_texel(views, views_inv, proj, ltype, face, resolution, u, v)
+                lit = 1.0
+                if tok and z_receiver - linear_bias > np.float64(linear_map[tap_face, r, c]):
+                    lit = 0.0
+                out[row, col] = lit
+                continue
+            acc = 0.0
+            for k in range(filter_taps.shape[0]):
+                fu_ = filter_taps[k, 0] + su
+                fv_ = filter_taps[k, 1] + sv
+                tu = u + radius * (fu_ * ca - fv_ * sa)
+                tv = v + radius * (fu_ * sa + fv_ * ca)
+                # Bilinear comparison per tap: a smooth estimate of the covered fraction.
+                bu = tu - 0.5
+                bv = tv - 0.5
+                iu = math.floor(bu)
+                iv = math.floor(bv)
+                fu = bu - iu
+                fv = bv - iv
+                tap = 0.0
+                for corner in range(4):
+                    cu = iu + 0.5 + (corner & 1)
+                    cv = iv + 0.5 + (corner >> 1)
+                    wgt = (fu if corner & 1 else 1.0 - fu) * (fv if corner >> 1 else 1.0 - fv)
+                    if wgt == 0.0:
+                        continue
+                    tap_face, r, c, tok = resolve_texel(views, views_inv, proj, ltype, face, resolution, cu, cv)
+                    lit = 1.0
+                    if tok:
+                        zr = z_receiver
+                        if use_plane or tap_face != face:
+                            zr = receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, cu, cv,
+                                                       tap_face, qx, qy, qz, nx, ny, nz, use_plane, True)
+                        if zr == zr and zr - linear_bias > np.float64(linear_map[tap_face, r, c]):
+                            lit = 0.0
+                    tap += wgt * lit
+                acc += tap
+            out[row, col] = acc / filter_taps.shape[0]
+
+
+def pcss(gb, sm, light_size, blocker_samples, filter_samples, search, search_radius, max_search_radius,
+         max_filter_radius, blocker_bias, receiver_plane, normal_offset, linear_bias, rotate, seed):
+    """Percentage-closer soft shadows: blocker search, penumbra estimate, PCF of that width.
+
+    The filter has the light's shape: a square of the penumbra's projected width for a
+    square (spot/directional) light, a disk for a spherical point light.
+    """
+    views, views_inv, proj, ltype, light_pos = light_arrays(sm)
+    if light_size is None:
+        light_size = sm.angular_size_deg if ltype == DIRECTIONAL else sm.size
+    if ltype == DIRECTIONAL:
+        # Angular form: the penumbra grows by 2 tan(theta/2) per unit of blocker-receiver distance.
+        light_width = 2.0 * math.tan(math.radians(light_size) / 2.0)
+    else:
+        light_width = float(light_size)
+    finite = np.isfinite(sm.linear_depth)
+    min_blocker_depth = float(sm.linear_depth[finite].min()) if finite.any() else sm.near
+    if ltype == POINT:
+        blocker = vogel_disk(blocker_samples)
+        filt = vogel_disk(filter_samples)
+    else:
+        blocker = grid_taps(blocker_samples)
+        filt = grid_taps(filter_samples)
+    out = np.empty(gb.mask.shape, dtype=np.float32)
+    _pcss_kernel(gb.position, gb.geometric_normal, gb.mask, sm.linear_depth, views, views_inv, proj, ltype,
+                 light_pos, 2.0 / (proj[0, 0] * sm.resolution), float(sm.near), light_width, ltype == POINT,
+                 search == "fixed", float(search_radius),
+                 float(max_search_radius), float(max_filter_radius), min_blocker_depth, blocker, filt,
+                 float(blocker_bias), float(linear_bias), bool(receiver_plane), float(normal_offset), bool(rotate),
+                 int(seed), out)
+    return out
+
+
+# ---------------------------------------------------------------------------------------
+# VSM and ESM: filterable maps
+
+
+@njit(cache=True, parallel=True)
+def _blur_axis(src, dst, weights, axis):
+    """Separable 1D filter of every face along ``axis`` (2 = columns, 1 = rows), edge-clamped."""
+    faces, n, _ = src.shape
+    half = weights.shape[0] // 2
+    for f in range(faces):
+        for i in prange(n):
+            for j in range(n):
+                acc = 0.0
+                for k in range(weights.shape[0]):
+                    o = min(max(j + k - half, 0), n - 1)
+                    acc += weights[k] * (src[f, i, o] if axis == 2 else src[f, o, i])
+                if axis == 2:
+                    dst[f, i, j] = acc
+                else:
+                    dst[f, j, i] = acc
+
+
+def prefilter(maps: np.ndarray, width: int, shape: str) -> np.ndarray:
+    """Blur (F, R, R) maps with a separable box or Gaussian (sigma = width / 6) of odd ``width``."""
+    if width <= 1:
+        return maps.astype(np.float64)
+    k = np.arange(width) - width // 2
+    weights = np.ones(width) if shape == "box" else np.exp(-0.5 * (k / (width / 6.0)) ** 2)
+    weights = weights / weights.sum()
+    src = np.ascontiguousarray(maps, dtype=np.float64)
+    tmp = np.empty_like(src)
+    out = np.empty_like(src)
+    _blur_axis(src, tmp, weights, 2)
+    _blur_axis(tmp, out, weights, 1)
+    return out
+
+
+def normalized_depth(sm) -> np.ndarray:
+    """Linear light depth mapped to [0, 1] by (z - near) / (far - near); empty texels = 1."""
+    z = (sm.linear_depth.astype(np.float64) - sm.near) / (sm.far - sm.near)
+    return np.where(np.isfinite(z), np.clip(z, 0.0, 1.0), 1.0)
+
+
+@njit(cache=True)
+def _bilinear(maps, views, views_inv, proj, ltype, resolution, face, u, v, channel):
+    """Bilinear fetch of channel ``channel`` of (C, F, R, R) maps; NaN if no texel is on the map."""
+    bu = u - 0.5
+    bv = v - 0.5
+    iu = math.floor(bu)
+    iv = math.floor(bv)
+    fu = bu - iu
+    fv = bv - iv
+    acc = 0.0
+    total = 0.0
+    for corner in range(4):
+        cu = iu + 0.5 + (corner & 1)
+        cv = iv + 0.5 + (corner >> 1)
+        w = (fu if corner & 1 else 1.0 - fu) * (fv if corner >> 1 else 1.0 - fv)
+        f, r, c, ok = resolve_texel(views, views_inv, proj, ltype, face, resolution, cu, cv)
+        if not ok:
+            # Off a spot/directional map: clamp to the edge texel.
+            f, r, c = face, min(max(int(cv), 0), resolution - 1), min(max(int(cu), 0), resolution - 1)
+        acc += w * maps[channel, f, r, c]
+        total += w
+    return acc / total
+
+
+@njit(cache=True, parallel=True)
+def _filterable_kernel(position, mask, maps, views, views_inv, proj, ltype, light_pos, near, far, method,
+                       min_variance, bleed, exponent, out):
+    height, width = mask.shape
+    resolution = maps.shape[2]
+    for row in prange(height):
+        for col in range(width):
+            if not mask[row, col]:
+                out[row, col] = 1.0
+                continue
+            x, y, z = np.float64(position[row, col, 0]), np.float64(position[row, col, 1]), np.float64(position[row, col, 2])
+            face = face_of_point(ltype, light_pos, x, y, z)
+            u, v, d, lin, ok = project_in_face(views, proj, face, resolution, x, y, z)
+            if not ok or not in_depth_range(d) or (ltype != POINT and not (0.0 <= u < resolution and 0.0 <= v < resolution)):
+                out[row, col] = 1.0
+                continue
+            t = min(max((lin - near) / (far - near), 0.0), 1.0)
+            if method == 0:
+                mean = _bilinear(maps, views, views_inv, proj, ltype, resolution, face, u, v, 0)
+                second = _bilinear(maps, views, views_inv, proj, ltype, resolution, face, u, v, 1)
+                if t <= mean:
+                    vis = 1.0
+                else:
+                    variance = max(second - mean * mean, min_variance)
+                    delta = t - mean
+                    p = variance / (variance + delta * delta)
+                    vis = min(max((p - bleed) / (1.0 - bleed), 0.0), 1.0)
+            else:
+                # The map stores exp(c * (z_occ - 1)); vis = exp(c (z_occ - t)) clamped to 1.
+                e = _bilinear(maps, views, views_inv, proj, ltype, resolution, face, u, v, 0)
+                vis = min(e * math.exp(exponent * (1.0 - t)), 1.0)
+            out[row, col] = vis
+
+
+def _filterable(gb, sm, maps, method, min_variance=0.0, bleed=0.0, exponent=0.0):
+    views, views_inv, proj, ltype, light_pos = light_arrays(sm)
+    out = np.empty(gb.mask.shape, dtype=np.float32)
+    _filterable_kernel(gb.position, gb.mask, np.ascontiguousarray(maps), views, views_inv, proj, ltype, light_pos,
+                       float(sm.near), float(sm.far), method, float(min_variance), float(bleed), float(exponent), out)
+    return out
+
+
+def vsm(gb, sm, blur, filter, min_variance, light_bleed_reduction):
+    """Variance shadow maps: Chebyshev's upper bound on the lit fraction from blurred depth moments."""
+    z = normalized_depth(sm)
+    moments = np.stack([prefilter(z, blur, filter), prefilter(z * z, blur, filter)])
+    return _filterable(gb, sm, moments, 0, min_variance=min_variance, bleed=light_bleed_reduction)
+
+
+def esm(gb, sm, blur, filter, exponent):
+    """Exponential shadow maps: a blurred exp(c * z) map, visibility exp(-c (d - z)) clamped."""
+    z = normalized_depth(sm)
+    # exp(c (z - 1)) <= 1 stays finite for any exponent; the kernel scales by exp(c (1 - t)).
+    warped = prefilter(np.exp(exponent * (z - 1.0)), blur, filter)
+    return _filterable(gb, sm, warped[None], 1, exponent=exponent)
+
+
+TECHNIQUE_FUNCTIONS = {"hard": hard, "bias": bias, "second_depth": second_depth, "pcf": pcf, "pcss": pcss,
+                       "vsm": vsm, "esm": esm}
+
+
+def visibility(gb, sm, technique: str = "hard", **params) -> np.ndarray:
+    """Shadow visibility of every G-buffer pixel: (H, W) float32 in [0, 1], 1 = lit, 1 on background.
+
+    Args:
+        gb: the camera G-buffer (:func:`shadowlab.render_gbuffer`).
+        sm: the light's shadow map (:func:`shadowlab.render_shadow_map`).
+        technique: one of ``technique_names()``; parameters as in ``TECHNIQUE_PARAMS``.
+    """
+    full = check_params(technique, params)
+    _check_inputs(gb, sm)
+    return TECHNIQUE_FUNCTIONS[technique](gb, sm, **full)
