@@ -137,8 +137,10 @@ def _interpolate_kernel(tri_id, triangles, corner_normals, clip_from_world, eye,
     """Perspective-correct attributes of the visible triangle at each pixel centre.
 
     The barycentrics come from the clip-space vertices directly (homogeneous 2D
-    rasterization): the point of the triangle whose projection is the pixel centre.
+    rasterization): b is orthogonal to (x_i - x w_i) and (y_i - y w_i), normalised to sum 1,
+    so it is the point of the triangle that projects onto the pixel centre.
     """
+    m = clip_from_world
     for row in prange(height):
         y_ndc = 1.0 - 2.0 * (row + 0.5) / height
         for col in range(width):
@@ -146,42 +148,45 @@ def _interpolate_kernel(tri_id, triangles, corner_normals, clip_from_world, eye,
             if t < 0:
                 continue
             x_ndc = 2.0 * (col + 0.5) / width - 1.0
-            a = np.empty(3)
-            c = np.empty(3)
-            for i in range(3):
-                px, py, pz = triangles[t, i, 0], triangles[t, i, 1], triangles[t, i, 2]
-                cx = clip_from_world[0, 0] * px + clip_from_world[0, 1] * py + clip_from_world[0, 2] * pz + clip_from_world[0, 3]
-                cy = clip_from_world[1, 0] * px + clip_from_world[1, 1] * py + clip_from_world[1, 2] * pz + clip_from_world[1, 3]
-                cw = clip_from_world[3, 0] * px + clip_from_world[3, 1] * py + clip_from_world[3, 2] * pz + clip_from_world[3, 3]
-                a[i] = cx - x_ndc * cw
-                c[i] = cy - y_ndc * cw
-            # b is orthogonal to a and c: sum b_i (x_i - x w_i) = sum b_i (y_i - y w_i) = 0.
-            b0 = a[1] * c[2] - a[2] * c[1]
-            b1 = a[2] * c[0] - a[0] * c[2]
-            b2 = a[0] * c[1] - a[1] * c[0]
+            p0, p1, p2 = triangles[t, 0], triangles[t, 1], triangles[t, 2]
+            a0 = (m[0, 0] - x_ndc * m[3, 0]) * p0[0] + (m[0, 1] - x_ndc * m[3, 1]) * p0[1] + (m[0, 2] - x_ndc * m[3, 2]) * p0[2] + (m[0, 3] - x_ndc * m[3, 3])
+            a1 = (m[0, 0] - x_ndc * m[3, 0]) * p1[0] + (m[0, 1] - x_ndc * m[3, 1]) * p1[1] + (m[0, 2] - x_ndc * m[3, 2]) * p1[2] + (m[0, 3] - x_ndc * m[3, 3])
+            a2 = (m[0, 0] - x_ndc * m[3, 0]) * p2[0] + (m[0, 1] - x_ndc * m[3, 1]) * p2[1] + (m[0, 2] - x_ndc * m[3, 2]) * p2[2] + (m[0, 3] - x_ndc * m[3, 3])
+            c0 = (m[1, 0] - y_ndc * m[3, 0]) * p0[0] + (m[1, 1] - y_ndc * m[3, 1]) * p0[1] + (m[1, 2] - y_ndc * m[3, 2]) * p0[2] + (m[1, 3] - y_ndc * m[3, 3])
+            c1 = (m[1, 0] - y_ndc * m[3, 0]) * p1[0] + (m[1, 1] - y_ndc * m[3, 1]) * p1[1] + (m[1, 2] - y_ndc * m[3, 2]) * p1[2] + (m[1, 3] - y_ndc * m[3, 3])
+            c2 = (m[1, 0] - y_ndc * m[3, 0]) * p2[0] + (m[1, 1] - y_ndc * m[3, 1]) * p2[1] + (m[1, 2] - y_ndc * m[3, 2]) * p2[2] + (m[1, 3] - y_ndc * m[3, 3])
+            b0 = a1 * c2 - a2 * c1
+            b1 = a2 * c0 - a0 * c2
+            b2 = a0 * c1 - a1 * c0
             total = b0 + b1 + b2
             if total == 0.0:
                 b0, b1, b2 = 1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0
             else:
                 b0, b1, b2 = b0 / total, b1 / total, b2 / total
-            e1 = triangles[t, 1] - triangles[t, 0]
-            e2 = triangles[t, 2] - triangles[t, 0]
-            gn = np.cross(e1, e2)
-            p = b0 * triangles[t, 0] + b1 * triangles[t, 1] + b2 * triangles[t, 2]
-            sn = b0 * corner_normals[t, 0] + b1 * corner_normals[t, 1] + b2 * corner_normals[t, 2]
-            gl = np.sqrt(gn[0] ** 2 + gn[1] ** 2 + gn[2] ** 2)
-            sl = np.sqrt(sn[0] ** 2 + sn[1] ** 2 + sn[2] ** 2)
-            gn = gn / gl if gl > 0 else gn
-            sn = sn / sl if sl > 0 else gn
+            e1x, e1y, e1z = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+            e2x, e2y, e2z = p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]
+            gx, gy, gz = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
+            px = b0 * p0[0] + b1 * p1[0] + b2 * p2[0]
+            py = b0 * p0[1] + b1 * p1[1] + b2 * p2[1]
+            pz = b0 * p0[2] + b1 * p1[2] + b2 * p2[2]
+            n0, n1, n2 = corner_normals[t, 0], corner_normals[t, 1], corner_normals[t, 2]
+            sx = b0 * n0[0] + b1 * n1[0] + b2 * n2[0]
+            sy = b0 * n0[1] + b1 * n1[1] + b2 * n2[1]
+            sz = b0 * n0[2] + b1 * n1[2] + b2 * n2[2]
+            gl = np.sqrt(gx * gx + gy * gy + gz * gz)
+            if gl > 0.0:
+                gx, gy, gz = gx / gl, gy / gl, gz / gl
+            sl = np.sqrt(sx * sx + sy * sy + sz * sz)
+            if sl > 0.0:
+                sx, sy, sz = sx / sl, sy / sl, sz / sl
+            else:
+                sx, sy, sz = gx, gy, gz
             # Two-sided surfaces: the side the camera sees is the front.
-            to_eye = eye - p
-            if gn[0] * to_eye[0] + gn[1] * to_eye[1] + gn[2] * to_eye[2] < 0.0:
-                gn = -gn
-                sn = -sn
-            for k in range(3):
-                position[row, col, k] = p[k]
-                normal[row, col, k] = sn[k]
-                geometric_normal[row, col, k] = gn[k]
+            if gx * (eye[0] - px) + gy * (eye[1] - py) + gz * (eye[2] - pz) < 0.0:
+                gx, gy, gz, sx, sy, sz = -gx, -gy, -gz, -sx, -sy, -sz
+            position[row, col, 0], position[row, col, 1], position[row, col, 2] = px, py, pz
+            normal[row, col, 0], normal[row, col, 1], normal[row, col, 2] = sx, sy, sz
+            geometric_normal[row, col, 0], geometric_normal[row, col, 1], geometric_normal[row, col, 2] = gx, gy, gz
 
 
 def interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_from_view):

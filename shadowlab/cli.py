@@ -104,21 +104,23 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-# Other modules add their subcommands here (reference, compare, bench, export, check).
+# Modules that add subcommands: each has ``register(subparsers)``.
+COMMAND_MODULES = ("shadowlab.cli_measure", "shadowlab.cli_bench", "shadowlab.cli_oracle")
 _EXTRA_COMMANDS = []
 
 
 def _register_optional():
     import importlib
 
-    for module in ("shadowlab.cli_extra",):
+    _EXTRA_COMMANDS.clear()
+    for module in COMMAND_MODULES:
         try:
             mod = importlib.import_module(module)
         except ModuleNotFoundError as exc:
             if exc.name != module:
                 raise
             continue
-        _EXTRA_COMMANDS.extend(mod.COMMANDS)
+        _EXTRA_COMMANDS.append(mod.register)
 
 
 def main(argv=None) -> int:

@@ -12,8 +12,8 @@ G-buffer pass). The pipeline per triangle is the GPU's:
    with the top-left fill rule: a pixel centre exactly on an edge belongs to the triangle
    only if that edge is a top or a left edge. Shared edges are therefore covered exactly
    once: no cracks, no double hits.
-5. Window depth is the plane through the three (clipped) vertices' window depths, in
-   float64, rounded to float32 and tested GL_LESS; ties go to the lower triangle index, so
+5. Window depth is the plane through the three (clipped, unsnapped) vertices' window
+   depths, evaluated at the pixel centre in float64, rounded to float32 and tested GL_LESS; ties go to the lower triangle index, so
    the result does not depend on the order triangles are processed in.
 
 The image is cut into bands of ``BAND_ROWS`` rows, each owned by one thread, so the
@@ -64,14 +64,12 @@ class RasterResult:
 
 
 @njit(cache=True)
-def _clip_triangle(tri, m, gx, gy, out):
+def _clip_triangle(tri, m, gx, gy, buf_a, buf_b):
     """Clip one world-space triangle in homogeneous clip space; returns the vertex count.
 
-    ``out`` (MAX_CLIP_VERTS, 4) receives the clip-space polygon (x, y, z, w). The planes are
-    z >= -w (near), z <= w (far) and |x| <= gx*w, |y| <= gy*w (guard band).
+    ``buf_a`` (MAX_CLIP_VERTS, 4) receives the clip-space polygon (x, y, z, w); ``buf_b`` is
+    scratch. The planes are z >= -w (near), z <= w (far), |x| <= gx*w, |y| <= gy*w (guard band).
     """
-    buf_a = np.empty((MAX_CLIP_VERTS, 4))
-    buf_b = np.empty((MAX_CLIP_VERTS, 4))
     for i in range(3):
         for r in range(4):
             buf_a[i, r] = m[r, 0] * tri[i, 0] + m[r, 1] * tri[i, 1] + m[r, 2] * tri[i, 2] + m[r, 3]
@@ -125,29 +123,31 @@ def _clip_triangle(tri, m, gx, gy, out):
         n = k
         if n < 3:
             return 0
-    final = buf_a  # six planes: the last one wrote into buf_a
-    for i in range(n):
-        for r in range(4):
-            out[i, r] = final[i, r]
-    return n
+    return n  # six planes, alternating buffers: the last one wrote into buf_a
 
 
 @njit(cache=True)
-def _snap_polygon(poly, n, width, height, xs, ys, zs):
-    """Perspective divide + viewport transform of a clipped polygon, snapped to subpixels."""
+def _snap_polygon(poly, n, width, height, xs, ys, zs, fxs, fys):
+    """Perspective divide + viewport transform of a clipped polygon.
+
+    ``xs, ys`` get the coordinates snapped to subpixels (for coverage), ``fxs, fys`` the
+    exact ones in pixels (for the depth plane, so depth is the surface's at the pixel centre).
+    """
     for i in range(n):
         w = poly[i, 3]
         x_ndc = poly[i, 0] / w
         y_ndc = poly[i, 1] / w
         z_ndc = poly[i, 2] / w
         # Row 0 is the top of the image: window y grows downwards from NDC y = +1.
-        xs[i] = np.int64(np.round((x_ndc + 1.0) * 0.5 * width * SUBPIXEL))
-        ys[i] = np.int64(np.round((1.0 - y_ndc) * 0.5 * height * SUBPIXEL))
+        fxs[i] = (x_ndc + 1.0) * 0.5 * width
+        fys[i] = (1.0 - y_ndc) * 0.5 * height
+        xs[i] = np.int64(np.round(fxs[i] * SUBPIXEL))
+        ys[i] = np.int64(np.round(fys[i] * SUBPIXEL))
         zs[i] = 0.5 * z_ndc + 0.5
 
 
 @njit(cache=True)
-def _emit_fan(xs, ys, zs, n, tri_index, sub_x, sub_y, sub_z, sub_tri, start):
+def _emit_fan(xs, ys, zs, fxs, fys, n, tri_index, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri, start):
     """Write the non-degenerate fan triangles of a snapped polygon from slot ``start``.
 
     Each is stored with positive signed area (vertices swapped if needed: no culling).
@@ -165,28 +165,40 @@ def _emit_fan(xs, ys, zs, n, tri_index, sub_x, sub_y, sub_z, sub_tri, start):
             sub_x[s, 0], sub_x[s, 1], sub_x[s, 2] = xs[0], xs[a], xs[b]
             sub_y[s, 0], sub_y[s, 1], sub_y[s, 2] = ys[0], ys[a], ys[b]
             sub_z[s, 0], sub_z[s, 1], sub_z[s, 2] = zs[0], zs[a], zs[b]
+            sub_fx[s, 0], sub_fx[s, 1], sub_fx[s, 2] = fxs[0], fxs[a], fxs[b]
+            sub_fy[s, 0], sub_fy[s, 1], sub_fy[s, 2] = fys[0], fys[a], fys[b]
             sub_tri[s] = tri_index
         count += 1
     return count
 
 
+# Triangles per parallel work item of the setup pass (scratch buffers are allocated per chunk).
+SETUP_CHUNK = 4096
+
+
 @njit(cache=True, parallel=True)
 def _setup_kernel(triangles, clip_from_world, width, height, gx, gy, counts, offsets,
-                  sub_x, sub_y, sub_z, sub_tri, count_only):
+                  sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri, count_only):
     """Clip and snap every triangle; first call counts sub-triangles, second call writes them."""
-    for t in prange(triangles.shape[0]):
+    n_tris = triangles.shape[0]
+    n_chunks = (n_tris + SETUP_CHUNK - 1) // SETUP_CHUNK
+    for chunk in prange(n_chunks):
         poly = np.empty((MAX_CLIP_VERTS, 4))
+        scratch = np.empty((MAX_CLIP_VERTS, 4))
         xs = np.empty(MAX_CLIP_VERTS, dtype=np.int64)
         ys = np.empty(MAX_CLIP_VERTS, dtype=np.int64)
         zs = np.empty(MAX_CLIP_VERTS)
-        n = _clip_triangle(triangles[t], clip_from_world, gx, gy, poly)
-        if n < 3:
-            continue
-        _snap_polygon(poly, n, width, height, xs, ys, zs)
-        if count_only:
-            counts[t] = _emit_fan(xs, ys, zs, n, t, sub_x, sub_y, sub_z, sub_tri, 0)
-        else:
-            _emit_fan(xs, ys, zs, n, t, sub_x, sub_y, sub_z, sub_tri, offsets[t])
+        fxs = np.empty(MAX_CLIP_VERTS)
+        fys = np.empty(MAX_CLIP_VERTS)
+        for t in range(chunk * SETUP_CHUNK, min((chunk + 1) * SETUP_CHUNK, n_tris)):
+            n = _clip_triangle(triangles[t], clip_from_world, gx, gy, poly, scratch)
+            if n < 3:
+                continue
+            _snap_polygon(poly, n, width, height, xs, ys, zs, fxs, fys)
+            if count_only:
+                counts[t] = _emit_fan(xs, ys, zs, fxs, fys, n, t, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri, 0)
+            else:
+                _emit_fan(xs, ys, zs, fxs, fys, n, t, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri, offsets[t])
 
 
 @njit(cache=True)
@@ -235,8 +247,8 @@ def _linear_from_window(d, m22, m23, m32, m33):
 
 
 @njit(cache=True)
-def _raster_band(band, band_rows, width, height, items, start, stop, sub_x, sub_y, sub_z, sub_tri,
-                 depth, second_depth, linear_depth, tri_id, proj):
+def _raster_band(band, band_rows, width, height, items, start, stop, sub_x, sub_y, sub_z, sub_fx, sub_fy,
+                 sub_tri, depth, second_depth, linear_depth, tri_id, proj):
     """Rasterize the sub-triangles ``items[start:stop]`` into the rows of one band.
 
     For each row of a triangle the covered columns are found exactly from the three integer
@@ -250,10 +262,17 @@ def _raster_band(band, band_rows, width, height, items, start, stop, sub_x, sub_
         y0, y1, y2 = sub_y[s, 0], sub_y[s, 1], sub_y[s, 2]
         z0, z1, z2 = sub_z[s, 0], sub_z[s, 1], sub_z[s, 2]
         tid = sub_tri[s]
-        fx0, fy0 = np.float64(x0), np.float64(y0)
-        area = np.float64((x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0))
-        dzdx = ((z1 - z0) * (y2 - y0) - (z2 - z0) * (y1 - y0)) / area
-        dzdy = ((x1 - x0) * (z2 - z0) - (x2 - x0) * (z1 - z0)) / area
+        # Depth plane through the exact (unsnapped) window positions, in pixel units.
+        fx0, fx1, fx2 = sub_fx[s, 0], sub_fx[s, 1], sub_fx[s, 2]
+        fy0, fy1, fy2 = sub_fy[s, 0], sub_fy[s, 1], sub_fy[s, 2]
+        area = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
+        if area == 0.0:
+            # Degenerate before snapping: use the snapped positions, which have area.
+            fx0, fx1, fx2 = x0 / SUBPIXEL, x1 / SUBPIXEL, x2 / SUBPIXEL
+            fy0, fy1, fy2 = y0 / SUBPIXEL, y1 / SUBPIXEL, y2 / SUBPIXEL
+            area = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
+        dzdx = ((z1 - z0) * (fy2 - fy0) - (z2 - z0) * (fy1 - fy0)) / area
+        dzdy = ((fx1 - fx0) * (z2 - z0) - (fx2 - fx0) * (z1 - z0)) / area
         ymin = min(y0, min(y1, y2))
         ymax = max(y0, max(y1, y2))
         r0 = max((ymin - HALF_PIXEL + SUBPIXEL - 1) // SUBPIXEL, row_lo)
@@ -287,9 +306,9 @@ def _raster_band(band, band_rows, width, height, items, start, stop, sub_x, sub_
                     # px <= -rhs / dy
                     px_max = (-rhs) // dy
                     col_hi = min(col_hi, (px_max - HALF_PIXEL) // SUBPIXEL)
-            fpy = np.float64(py) - fy0
+            fpy = (row + 0.5) - fy0
             for col in range(col_lo, col_hi + 1):
-                fpx = np.float64(col * SUBPIXEL + HALF_PIXEL) - fx0
+                fpx = (col + 0.5) - fx0
                 z64 = z0 + dzdx * fpx + dzdy * fpy
                 z64 = min(max(z64, 0.0), 1.0)
                 z = np.float32(z64)
@@ -305,12 +324,12 @@ def _raster_band(band, band_rows, width, height, items, start, stop, sub_x, sub_
 
 
 @njit(cache=True, parallel=True)
-def _raster_kernel(band_start, items, band_rows, width, height, sub_x, sub_y, sub_z, sub_tri,
+def _raster_kernel(band_start, items, band_rows, width, height, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri,
                    depth, second_depth, linear_depth, tri_id, proj):
     n_bands = band_start.shape[0] - 1
     for band in prange(n_bands):
         _raster_band(band, band_rows, width, height, items, band_start[band], band_start[band + 1],
-                     sub_x, sub_y, sub_z, sub_tri, depth, second_depth, linear_depth, tri_id, proj)
+                     sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri, depth, second_depth, linear_depth, tri_id, proj)
 
 
 def _check_matrix(name, matrix):
@@ -361,7 +380,8 @@ def rasterize(triangles: np.ndarray, view_from_world: np.ndarray, clip_from_view
     empty_i = np.empty((0, 3), dtype=np.int64)
     empty_f = np.empty((0, 3), dtype=np.float64)
     empty_t = np.empty(0, dtype=np.int32)
-    _setup_kernel(tris, m, width, height, gx, gy, counts, counts, empty_i, empty_i, empty_f, empty_t, True)
+    _setup_kernel(tris, m, width, height, gx, gy, counts, counts, empty_i, empty_i, empty_f, empty_f, empty_f,
+                  empty_t, True)
     offsets = np.zeros(n_tris, dtype=np.int64)
     if n_tris:
         np.cumsum(counts[:-1], out=offsets[1:])
@@ -369,9 +389,12 @@ def rasterize(triangles: np.ndarray, view_from_world: np.ndarray, clip_from_view
     sub_x = np.empty((n_sub, 3), dtype=np.int64)
     sub_y = np.empty((n_sub, 3), dtype=np.int64)
     sub_z = np.empty((n_sub, 3), dtype=np.float64)
+    sub_fx = np.empty((n_sub, 3), dtype=np.float64)
+    sub_fy = np.empty((n_sub, 3), dtype=np.float64)
     sub_tri = np.empty(n_sub, dtype=np.int32)
     if n_sub:
-        _setup_kernel(tris, m, width, height, gx, gy, counts, offsets, sub_x, sub_y, sub_z, sub_tri, False)
+        _setup_kernel(tris, m, width, height, gx, gy, counts, offsets, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri,
+                      False)
     band_start, items = _bin_kernel(sub_y, height, BAND_ROWS)
 
     depth = np.ones((height, width), dtype=np.float32)
@@ -379,6 +402,6 @@ def rasterize(triangles: np.ndarray, view_from_world: np.ndarray, clip_from_view
     linear_depth = np.full((height, width), np.inf, dtype=np.float32)
     tri_id = np.full((height, width), -1, dtype=np.int32)
     depth_coeffs = np.array([proj[2, 2], proj[2, 3], proj[3, 2], proj[3, 3]])
-    _raster_kernel(band_start, items, BAND_ROWS, width, height, sub_x, sub_y, sub_z, sub_tri,
+    _raster_kernel(band_start, items, BAND_ROWS, width, height, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri,
                    depth, second_depth, linear_depth, tri_id, depth_coeffs)
     return RasterResult(depth, second_depth, linear_depth, tri_id)

@@ -64,7 +64,7 @@ import numpy as np
 
 from .raytrace import RayCaster
 
-__all__ = ["RAY_OFFSET_REL", "reference_visibility", "stratified_grid_shape",
+__all__ = ["RAY_OFFSET_REL", "REFERENCE_CHUNK_RAYS", "reference_visibility", "stratified_grid_shape",
            "sample_uniforms"]
 
 #: Shadow-ray origins are moved off the surface along the geometric normal by
@@ -75,6 +75,11 @@ __all__ = ["RAY_OFFSET_REL", "reference_visibility", "stratified_grid_shape",
 #: 1e-4 of the scene diagonal is ~1600x the float32 epsilon and e.g. 0.1 mm in
 #: a 1 m scene.  Contact shadows thinner than this offset are lost.
 RAY_OFFSET_REL: float = 1e-4
+
+#: Shadow rays generated per chunk (pixels x samples).  Generation works in
+#: float64 with several (rays, 3) temporaries, ~300 bytes/ray at peak, so
+#: 2**18 rays keep the working set near 80 MB.  Does not affect the result.
+REFERENCE_CHUNK_RAYS: int = 1 << 18
 
 #: Light types understood by :func:`reference_visibility`.
 LIGHT_TYPES = ("spot", "directional", "point")
@@ -261,7 +266,7 @@ def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: b
         Reuse a prebuilt caster for ``scene.triangles()`` (skips BVH build).
     chunk_rays : int, optional
         Rays generated and traced per chunk (memory bound); default
-        ``caster.chunk``.  Does not affect the result.
+        :data:`REFERENCE_CHUNK_RAYS`.  Does not affect the result.
 
     Returns
     -------
@@ -301,7 +306,7 @@ def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: b
     if caster is None:
         caster = RayCaster(scene.triangles())
     build_seconds = time.perf_counter() - t_build
-    chunk = int(chunk_rays) if chunk_rays is not None else caster.chunk
+    chunk = int(chunk_rays) if chunk_rays is not None else REFERENCE_CHUNK_RAYS
     if chunk < 1:
         raise ValueError(f"chunk_rays must be >= 1, got {chunk_rays}")
     px_per_chunk = max(1, chunk // n)
