@@ -599,7 +599,10 @@ def load_scene(path) -> Scene:
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
-            raise SceneError(f"{path}: invalid TOML: {exc}") from None
+            message = str(exc)
+            if "end of document" in message:  # Python < 3.14 gives no line for this case
+                message = message.replace("at end of document", f"at line {len(text.splitlines())}, the end of the file")
+            raise SceneError(f"{path}: invalid TOML: {message}") from None
     elif suffix == ".json":
         try:
             data = json.loads(text)

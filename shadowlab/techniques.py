@@ -75,8 +75,9 @@ TECHNIQUE_PARAMS = {
                         "(2 x 2 weighted, as GPU hardware PCF)", choices=("box", "poisson", "vogel", "bilinear")),
         "size": Param(3, "texels", "side N of the box kernel (odd)", lo=1, integer=True, odd=True),
         "radius": Param(1.5, "texels", "radius of a 'poisson' or 'vogel' kernel", lo=0.0),
-        "receiver_plane": Param(False, "-", "compare each tap with the receiver's tangent plane "
-                                "(receiver-plane depth bias)", boolean=True),
+        "receiver_plane": Param(True, "-", "compare each tap with the receiver's tangent plane "
+                                "(receiver-plane depth bias), so wide kernels do not shadow sloped receivers",
+                                boolean=True),
         "constant_bias": Param(0.0005, "window depth", BIAS_PARAMS["constant_bias"].doc, lo=0.0),
         "slope_bias": Param(0.002, "window depth", BIAS_PARAMS["slope_bias"].doc, lo=0.0),
     }, **PATTERN_PARAMS),
@@ -234,18 +235,43 @@ KERNEL_CODES = {"single": 0, "box": 1, "poisson": 2, "vogel": 3, "bilinear": 4}
 
 @njit(cache=True)
 def _compare(depth_map, views, views_inv, proj, ltype, resolution, face, u, v, qx, qy, qz, nx, ny, nz,
-             receiver_depth, bias, use_plane):
-    """1.0 if the receiver is lit at map position (u, v), judged by the texel there."""
+             receiver_depth, bias, use_plane, u0, v0, ddu, ddv):
+    """1.0 if the receiver is lit at map position (u, v), judged by the texel there.
+
+    With ``use_plane`` the receiver's depth at the tap follows its tangent plane: window depth
+    is affine in (u, v) across a plane, with gradient (ddu, ddv) per texel from (u0, v0).
+    """
     tap_face, row, col, ok = resolve_texel(views, views_inv, proj, ltype, face, resolution, u, v)
     if not ok:
         return 1.0
     d = receiver_depth
-    if use_plane or tap_face != face:
+    if tap_face != face:
         d = receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, u, v, tap_face,
                                   qx, qy, qz, nx, ny, nz, use_plane, False)
         if d != d:  # NaN: not comparable in that face
             return 1.0
+    elif use_plane:
+        d = receiver_depth + (u - u0) * ddu + (v - v0) * ddv
     return 1.0 if d - bias <= depth_map[tap_face, row, col] else 0.0
+
+
+@njit(cache=True)
+def _plane_gradient(views, views_inv, proj, ltype, resolution, face, u, v, qx, qy, qz, nx, ny, nz, depth, linear):
+    """Per-texel change (along u, along v) of the receiver plane's depth at map position (u, v).
+
+    Window depth (and 1/linear depth for perspective lights, linear depth for orthographic
+    ones) is affine in (u, v) across a plane, so one-texel differences give it exactly.
+    Returns (0, 0) when the plane is seen edge-on.
+    """
+    du = receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, u + 1.0, v, face,
+                               qx, qy, qz, nx, ny, nz, True, linear)
+    dv = receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, u, v + 1.0, face,
+                               qx, qy, qz, nx, ny, nz, True, linear)
+    if du != du or dv != dv:
+        return 0.0, 0.0
+    if linear and ltype != DIRECTIONAL:
+        return 1.0 / du - 1.0 / depth, 1.0 / dv - 1.0 / depth
+    return du - depth, dv - depth
 
 
 @njit(cache=True, parallel=True)
@@ -270,9 +296,13 @@ def _comparison_kernel(position, gnormal, mask, depth_map, views, views_inv, pro
                 continue
             lx, ly, lz = _light_direction(ltype, light_pos, views_inv, x, y, z)
             bias = _slope_bias(nx * lx + ny * ly + nz * lz, constant, slope, mode_tan, max_bias)
+            ddu, ddv = 0.0, 0.0
+            if use_plane:
+                ddu, ddv = _plane_gradient(views, views_inv, proj, ltype, resolution, face, u, v, qx, qy, qz,
+                                           nx, ny, nz, d, False)
             if kernel == 0:
                 vis = _compare(depth_map, views, views_inv, proj, ltype, resolution, face, u, v, qx, qy, qz,
-                               nx, ny, nz, d, bias, use_plane)
+                               nx, ny, nz, d, bias, use_plane, u, v, ddu, ddv)
             elif kernel == 1:
                 # N x N texels centred on the receiver's texel: the lecture's PCF.
                 cu = math.floor(u) + 0.5
@@ -281,7 +311,7 @@ def _comparison_kernel(position, gnormal, mask, depth_map, views, views_inv, pro
                 for j in range(-half, half + 1):
                     for i in range(-half, half + 1):
                         acc += _compare(depth_map, views, views_inv, proj, ltype, resolution, face, cu + i, cv + j,
-                                        qx, qy, qz, nx, ny, nz, d, bias, use_plane)
+                                        qx, qy, qz, nx, ny, nz, d, bias, use_plane, u, v, ddu, ddv)
                 vis = acc / (size * size)
             elif kernel == 4:
                 # GPU hardware PCF: the four nearest texel centres, bilinearly weighted.
@@ -292,13 +322,13 @@ def _comparison_kernel(position, gnormal, mask, depth_map, views, views_inv, pro
                 fu = bu - iu
                 fv = bv - iv
                 c00 = _compare(depth_map, views, views_inv, proj, ltype, resolution, face, iu + 0.5, iv + 0.5,
-                               qx, qy, qz, nx, ny, nz, d, bias, use_plane)
+                               qx, qy, qz, nx, ny, nz, d, bias, use_plane, u, v, ddu, ddv)
                 c10 = _compare(depth_map, views, views_inv, proj, ltype, resolution, face, iu + 1.5, iv + 0.5,
-                               qx, qy, qz, nx, ny, nz, d, bias, use_plane)
+                               qx, qy, qz, nx, ny, nz, d, bias, use_plane, u, v, ddu, ddv)
                 c01 = _compare(depth_map, views, views_inv, proj, ltype, resolution, face, iu + 0.5, iv + 1.5,
-                               qx, qy, qz, nx, ny, nz, d, bias, use_plane)
+                               qx, qy, qz, nx, ny, nz, d, bias, use_plane, u, v, ddu, ddv)
                 c11 = _compare(depth_map, views, views_inv, proj, ltype, resolution, face, iu + 1.5, iv + 1.5,
-                               qx, qy, qz, nx, ny, nz, d, bias, use_plane)
+                               qx, qy, qz, nx, ny, nz, d, bias, use_plane, u, v, ddu, ddv)
                 vis = (c00 * (1 - fu) + c10 * fu) * (1 - fv) + (c01 * (1 - fu) + c11 * fu) * fv
             else:
                 angle = 2.0 * math.pi * pixel_hash(row, col, seed) if rotate else 0.0
@@ -308,7 +338,7 @@ def _comparison_kernel(position, gnormal, mask, depth_map, views, views_inv, pro
                     tu = taps[k, 0] * ca - taps[k, 1] * sa
                     tv = taps[k, 0] * sa + taps[k, 1] * ca
                     acc += _compare(depth_map, views, views_inv, proj, ltype, resolution, face,
-                                    u + tu, v + tv, qx, qy, qz, nx, ny, nz, d, bias, use_plane)
+                                    u + tu, v + tv, qx, qy, qz, nx, ny, nz, d, bias, use_plane, u, v, ddu, ddv)
                 vis = acc / taps.shape[0]
             out[row, col] = vis
 
@@ -446,6 +476,17 @@ def second_depth(gb, sm, variant, constant_bias):
 # PCSS
 
 
+@njit(cache=True)
+def _receiver_linear(z_receiver, ltype, use_plane, du, dv, ddu, ddv):
+    """Linear depth of the receiver (plane) at a tap offset (du, dv) texels from its own position."""
+    if not use_plane:
+        return z_receiver
+    if ltype == DIRECTIONAL:
+        return z_receiver + du * ddu + dv * ddv
+    inv = 1.0 / z_receiver + du * ddu + dv * ddv
+    return 1.0 / inv if inv > 0.0 else np.inf
+
+
 @njit(cache=True, parallel=True)
 def _pcss_kernel(position, gnormal, mask, linear_map, views, views_inv, proj, ltype, light_pos, texel_factor,
                  near, light_width, disk, search_fixed, search_radius, max_search, max_filter, min_blocker_depth,
@@ -481,6 +522,10 @@ def _pcss_kernel(position, gnormal, mask, linear_map, views, views_inv, proj, lt
                 texels_per_world_at_receiver = 1.0 / texel_factor
             else:
                 texels_per_world_at_receiver = 1.0 / (texel_factor * z_receiver)
+            ddu, ddv = 0.0, 0.0
+            if use_plane:
+                ddu, ddv = _plane_gradient(views, views_inv, proj, ltype, resolution, face, u, v, qx, qy, qz,
+                                           nx, ny, nz, z_receiver, True)
             # (1) Blocker search over the region through which the receiver sees the light.
             if search_fixed:
                 search = search_radius
@@ -501,8 +546,8 @@ def _pcss_kernel(position, gnormal, mask, linear_map, views, views_inv, proj, lt
                 if not tok:
                     continue
                 stored = np.float64(linear_map[tap_face, r, c])
-                zr = z_receiver
-                if use_plane or tap_face != face:
+                zr = _receiver_linear(z_receiver, ltype, use_plane, tu - u, tv - v, ddu, ddv)
+                if tap_face != face:
                     zr = receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, tu, tv, tap_face,
                                                qx, qy, qz, nx, ny, nz, use_plane, True)
                     if zr != zr:
@@ -552,8 +597,8 @@ def _pcss_kernel(position, gnormal, mask, linear_map, views, views_inv, proj, lt
                     tap_face, r, c, tok = resolve_texel(views, views_inv, proj, ltype, face, resolution, cu, cv)
                     lit = 1.0
                     if tok:
-                        zr = z_receiver
-                        if use_plane or tap_face != face:
+                        zr = _receiver_linear(z_receiver, ltype, use_plane, cu - u, cv - v, ddu, ddv)
+                        if tap_face != face:
                             zr = receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, cu, cv,
                                                        tap_face, qx, qy, qz, nx, ny, nz, use_plane, True)
                         if zr == zr and zr - linear_bias > np.float64(linear_map[tap_face, r, c]):

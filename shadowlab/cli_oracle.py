@@ -1,0 +1,81 @@
+"""``shadowlab export`` and ``shadowlab check``: shadowlab as an oracle for other renderers.
+
+``export SCENE --out DIR`` writes scene.glb, scene.obj and cameras.json (what shadowlab
+rasterizes, and every matrix and parameter); ``check SCENE --theirs FILE`` compares another
+renderer's buffer with shadowlab's and prints a verdict. ``check`` exits 0 when they agree
+within tolerance and 1 when they differ; bad input raises a ShadowlabError, which the main
+CLI prints as one line with exit status 2. See docs/oracle.md.
+"""
+from __future__ import annotations
+
+from .oracle import DEFAULT_MAX_FRACTION, DEFAULT_REFERENCE_SAMPLES, DEFAULT_TOLERANCE, KINDS
+
+
+def cmd_export(args):
+    from .cli import _apply_threads, parse_set
+    from .oracle import export_scene
+    from .scene import load_scene
+
+    _apply_threads(args)
+    scene = load_scene(args.scene)
+    written = export_scene(scene, args.out, technique=args.technique, overrides=parse_set(args.set))
+    print(f"exported {len(scene.triangles())} triangles, camera {scene.camera.width}x{scene.camera.height}, "
+          f"{scene.light.type} light {scene.light.resolution}^2 -> " + ", ".join(str(p) for p in written))
+    return 0
+
+
+def cmd_check(args):
+    from .cli import _apply_threads, parse_set
+    from .oracle import run_check
+    from .scene import load_scene
+
+    _apply_threads(args)
+    scene = load_scene(args.scene)
+    result = run_check(scene, args.theirs, technique=args.technique, kind=args.kind, conventions=args.convention,
+                       auto=args.auto, array=args.array, overrides=parse_set(args.set), tolerance=args.tolerance,
+                       max_fraction=args.max_fraction, reference_samples=args.reference_samples, out_dir=args.out)
+    for line in result.lines:
+        print(line)
+    print(f"wrote {args.out}/check.json, {args.out}/check.png")
+    return result.exit_status
+
+
+def register(subparsers):
+    """Add the ``export`` and ``check`` subcommands."""
+    p = subparsers.add_parser("export", help="write the scene as shadowlab rasterizes it (glb, obj) and its "
+                              "matrices and parameters (cameras.json), for another renderer")
+    p.add_argument("scene", help="scene file (.json or .toml)")
+    p.add_argument("--out", "-o", required=True, help="output folder")
+    p.add_argument("--technique", "-t", help="technique whose --set parameters to apply (all techniques' "
+                   "parameters are exported)")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="technique parameter, repeatable")
+    p.add_argument("--threads", type=int, help="Numba threads (default: all cores)")
+    p.set_defaults(func=cmd_export)
+
+    p = subparsers.add_parser("check", help="compare another renderer's buffer with shadowlab's; exit 0 agree, "
+                              "1 differ, 2 bad input")
+    p.add_argument("scene", help="scene file (.json or .toml) both renderers drew")
+    p.add_argument("--theirs", required=True, help="their buffer: .npy, .npz, .png (8/16-bit), .tif/.tiff, .exr")
+    p.add_argument("--technique", "-t", default="hard", help="shadowlab technique to compare with (default: hard)")
+    p.add_argument("--kind", default="visibility", choices=KINDS,
+                   help="visibility (1 = lit), depth (camera window depth) or shadow_map (light depth); "
+                        "default visibility")
+    p.add_argument("--convention", action="append", metavar="TOKEN",
+                   help="their conventions, repeatable or comma-separated: rows=top|bottom, range=01|ndc, "
+                        "reversed-z, encoding=window|linear|linear01, inverted, channel=R|G|B|A")
+    p.add_argument("--auto", action="store_true", help="try the plausible conventions, report the best fit and "
+                   "judge with it")
+    p.add_argument("--array", help="array name in an .npz, or channel name in an .exr")
+    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="technique parameter, repeatable")
+    p.add_argument("--tolerance", type=float, help="per-pixel tolerance (visibility units or window depth); "
+                   f"default {DEFAULT_TOLERANCE['visibility']:g} for visibility, {DEFAULT_TOLERANCE['depth']:g} "
+                   f"for depths")
+    p.add_argument("--max-fraction", type=float, help="largest fraction of differing pixels that still agrees "
+                   f"(default {DEFAULT_MAX_FRACTION:g})")
+    p.add_argument("--reference-samples", type=int, default=DEFAULT_REFERENCE_SAMPLES,
+                   help="light samples per pixel of the ray-traced reference for soft techniques (hard ones use "
+                        f"1 ray); 0 skips it (default {DEFAULT_REFERENCE_SAMPLES})")
+    p.add_argument("--out", "-o", default="shadowlab-check", help="folder for check.json and check.png "
+                   "(default: shadowlab-check)")
+    p.add_argument("--threads", type=int, help="Numba threads (default: all cores)")
+    p.set_defaults(func=cmd_check)
