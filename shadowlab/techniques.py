@@ -375,10 +375,18 @@ def poisson_disk(count: int, radius: float = 1.0) -> np.ndarray:
     return points * radius
 
 
-def grid_taps(count: int) -> np.ndarray:
-    """(n*n, 2) centres of an n x n grid of strata of [-1, 1]^2, n = round(sqrt(count))."""
+def grid_taps(count: int, inclusive: bool = False) -> np.ndarray:
+    """(n*n, 2) points of an n x n grid over [-1, 1]^2, n = round(sqrt(count)).
+
+    By default the centres of the n x n strata (a filter's quadrature points); with
+    ``inclusive`` the grid reaches the square's edges, so a search finds blockers anywhere
+    up to the edge of its region.
+    """
     n = max(int(round(math.sqrt(count))), 1)
-    c = (np.arange(n) + 0.5) / n * 2.0 - 1.0
+    if inclusive and n > 1:
+        c = np.linspace(-1.0, 1.0, n)
+    else:
+        c = (np.arange(n) + 0.5) / n * 2.0 - 1.0
     gu, gv = np.meshgrid(c, c)
     return np.stack([gu.ravel(), gv.ravel()], axis=1)
 
@@ -629,7 +637,7 @@ def pcss(gb, sm, light_size, blocker_samples, filter_samples, search, search_rad
         blocker = vogel_disk(blocker_samples)
         filt = vogel_disk(filter_samples)
     else:
-        blocker = grid_taps(blocker_samples)
+        blocker = grid_taps(blocker_samples, inclusive=True)
         filt = grid_taps(filter_samples)
     out = np.empty(gb.mask.shape, dtype=np.float32)
     _pcss_kernel(gb.position, gb.geometric_normal, gb.mask, sm.linear_depth, views, views_inv, proj, ltype,
