@@ -28,7 +28,7 @@ def transform_point(m, x, y, z):
             m[2, 0] * x + m[2, 1] * y + m[2, 2] * z + m[2, 3])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cube_face_of(dx, dy, dz):
     """GL cube face index of direction (dx, dy, dz): the face of its major axis."""
     ax, ay, az = abs(dx), abs(dy), abs(dz)
@@ -39,7 +39,7 @@ def cube_face_of(dx, dy, dz):
     return 4 if dz >= 0.0 else 5
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def face_of_point(ltype, light_pos, x, y, z):
     """The shadow-map face that sees world point (x, y, z)."""
     if ltype != POINT:
@@ -47,7 +47,7 @@ def face_of_point(ltype, light_pos, x, y, z):
     return cube_face_of(x - light_pos[0], y - light_pos[1], z - light_pos[2])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def project_in_face(views, proj, face, resolution, x, y, z):
     """(u, v, window depth, linear depth, ok) of world point (x, y, z) in ``face``.
 
@@ -66,7 +66,7 @@ def project_in_face(views, proj, face, resolution, x, y, z):
     return u, v, 0.5 * cz / cw + 0.5, -vz, True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def in_depth_range(depth):
     """True where a window depth lies inside the light frustum's [near, far] slab."""
     return 0.0 <= depth <= 1.0
@@ -115,6 +115,14 @@ def resolve_texel(views, views_inv, proj, ltype, face, resolution, u, v):
     return new_face, row, col, True
 
 
+@njit(cache=True, inline="always")
+def locate_texel(views, views_inv, proj, ltype, face, resolution, u, v):
+    """``resolve_texel`` with the common case (on the face) inlined into the caller's loop."""
+    if 0.0 <= u < resolution and 0.0 <= v < resolution:
+        return face, int(v), int(u), True
+    return resolve_texel(views, views_inv, proj, ltype, face, resolution, u, v)
+
+
 @njit(cache=True)
 def plane_depth_along_ray(px, py, pz, nx, ny, nz, ox, oy, oz, dx, dy, dz):
     """World point where the ray (o, d) meets the plane through p with normal n, and ok."""
@@ -149,7 +157,7 @@ def receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, u, v,
     return lin if linear else depth
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def pixel_hash(row, col, seed):
     """A 32-bit integer hash of a pixel (PCG output function), in [0, 1): the per-pixel
     rotation of sample patterns, identical on every run and thread count."""

@@ -20,7 +20,7 @@ from numba import njit, prange
 
 from .errors import ParameterError, closest
 from .lightspace import (DIRECTIONAL, POINT, face_of_point, in_depth_range, light_arrays, pixel_hash,
-                         project_in_face, receiver_depth_at_tap, resolve_texel)
+                         locate_texel, project_in_face, receiver_depth_at_tap, resolve_texel)
 
 
 class ShadowlabWarning(UserWarning):
@@ -189,7 +189,7 @@ def check_scene_params(params: dict, where: str) -> None:
 # Shared per-pixel steps
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _light_direction(ltype, light_pos, views_inv, x, y, z):
     """Unit vector from world point (x, y, z) towards the light."""
     if ltype == DIRECTIONAL:
@@ -202,7 +202,7 @@ def _light_direction(ltype, light_pos, views_inv, x, y, z):
     return dx / n, dy / n, dz / n
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _slope_bias(cos_theta, constant, slope, mode_tan, max_bias):
     """Depth bias for a surface whose normal makes angle theta with the light direction."""
     c = min(max(cos_theta, 0.0), 1.0)
@@ -234,6 +234,21 @@ KERNEL_CODES = {"single": 0, "box": 1, "poisson": 2, "vogel": 3, "bilinear": 4}
 
 
 @njit(cache=True)
+def _compare_off_face(depth_map, views, views_inv, proj, ltype, resolution, face, u, v, qx, qy, qz, nx, ny, nz,
+                      bias, use_plane):
+    """``_compare`` for a tap off the receiver's face: lit off a spot/directional map, the
+    neighbouring face of a cube map (with the receiver's depth in that face)."""
+    tap_face, row, col, ok = resolve_texel(views, views_inv, proj, ltype, face, resolution, u, v)
+    if not ok:
+        return 1.0
+    d = receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, u, v, tap_face,
+                              qx, qy, qz, nx, ny, nz, use_plane, False)
+    if d != d:  # NaN: not comparable in that face
+        return 1.0
+    return 1.0 if d - bias <= depth_map[tap_face, row, col] else 0.0
+
+
+@njit(cache=True, inline="always")
 def _compare(depth_map, views, views_inv, proj, ltype, resolution, face, u, v, qx, qy, qz, nx, ny, nz,
              receiver_depth, bias, use_plane, u0, v0, ddu, ddv):
     """1.0 if the receiver is lit at map position (u, v), judged by the texel there.
@@ -241,18 +256,11 @@ def _compare(depth_map, views, views_inv, proj, ltype, resolution, face, u, v, q
     With ``use_plane`` the receiver's depth at the tap follows its tangent plane: window depth
     is affine in (u, v) across a plane, with gradient (ddu, ddv) per texel from (u0, v0).
     """
-    tap_face, row, col, ok = resolve_texel(views, views_inv, proj, ltype, face, resolution, u, v)
-    if not ok:
-        return 1.0
-    d = receiver_depth
-    if tap_face != face:
-        d = receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, u, v, tap_face,
-                                  qx, qy, qz, nx, ny, nz, use_plane, False)
-        if d != d:  # NaN: not comparable in that face
-            return 1.0
-    elif use_plane:
-        d = receiver_depth + (u - u0) * ddu + (v - v0) * ddv
-    return 1.0 if d - bias <= depth_map[tap_face, row, col] else 0.0
+    if 0.0 <= u < resolution and 0.0 <= v < resolution:
+        d = receiver_depth + (u - u0) * ddu + (v - v0) * ddv if use_plane else receiver_depth
+        return 1.0 if d - bias <= depth_map[face, int(v), int(u)] else 0.0
+    return _compare_off_face(depth_map, views, views_inv, proj, ltype, resolution, face, u, v, qx, qy, qz,
+                             nx, ny, nz, bias, use_plane)
 
 
 @njit(cache=True)
@@ -484,7 +492,7 @@ def second_depth(gb, sm, variant, constant_bias):
 # PCSS
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _receiver_linear(z_receiver, ltype, use_plane, du, dv, ddu, ddv):
     """Linear depth of the receiver (plane) at a tap offset (du, dv) texels from its own position."""
     if not use_plane:
@@ -550,7 +558,7 @@ def _pcss_kernel(position, gnormal, mask, linear_map, views, views_inv, proj, lt
                 tv = v + search * (blocker_taps[k, 0] * sa + blocker_taps[k, 1] * ca)
                 if search == 0.0 and k > 0:
                     break  # a zero-size region is one texel
-                tap_face, r, c, tok = resolve_texel(views, views_inv, proj, ltype, face, resolution, tu, tv)
+                tap_face, r, c, tok = locate_texel(views, views_inv, proj, ltype, face, resolution, tu, tv)
                 if not tok:
                     continue
                 stored = np.float64(linear_map[tap_face, r, c])
@@ -576,7 +584,7 @@ def _pcss_kernel(position, gnormal, mask, linear_map, views, views_inv, proj, lt
             radius = min(0.5 * penumbra_width * texels_per_world_at_receiver, max_filter)
             if radius <= 0.0:
                 # A point light: the plain comparison with the receiver's own texel.
-                tap_face, r, c, tok = resolve_texel(views, views_inv, proj, ltype, face, resolution, u, v)
+                tap_face, r, c, tok = locate_texel(views, views_inv, proj, ltype, face, resolution, u, v)
                 lit = 1.0
                 if tok and z_receiver - linear_bias > np.float64(linear_map[tap_face, r, c]):
                     lit = 0.0
@@ -602,7 +610,7 @@ def _pcss_kernel(position, gnormal, mask, linear_map, views, views_inv, proj, lt
                     wgt = (fu if corner & 1 else 1.0 - fu) * (fv if corner >> 1 else 1.0 - fv)
                     if wgt == 0.0:
                         continue
-                    tap_face, r, c, tok = resolve_texel(views, views_inv, proj, ltype, face, resolution, cu, cv)
+                    tap_face, r, c, tok = locate_texel(views, views_inv, proj, ltype, face, resolution, cu, cv)
                     lit = 1.0
                     if tok:
                         zr = _receiver_linear(z_receiver, ltype, use_plane, cu - u, cv - v, ddu, ddv)
@@ -707,7 +715,7 @@ def _bilinear(maps, views, views_inv, proj, ltype, resolution, face, u, v, chann
         cu = iu + 0.5 + (corner & 1)
         cv = iv + 0.5 + (corner >> 1)
         w = (fu if corner & 1 else 1.0 - fu) * (fv if corner >> 1 else 1.0 - fv)
-        f, r, c, ok = resolve_texel(views, views_inv, proj, ltype, face, resolution, cu, cv)
+        f, r, c, ok = locate_texel(views, views_inv, proj, ltype, face, resolution, cu, cv)
         if not ok:
             # Off a spot/directional map: clamp to the edge texel.
             f, r, c = face, min(max(int(cv), 0), resolution - 1), min(max(int(cu), 0), resolution - 1)
