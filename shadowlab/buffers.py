@@ -7,6 +7,7 @@ interpolates the surface attributes at every pixel centre (``interpolate``).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numba import njit, prange
@@ -43,7 +44,18 @@ class ShadowMap:
     position: np.ndarray
     size: float
     angular_size_deg: float
-    open_casters: tuple = ()
+    triangle_mesh_id: np.ndarray | None = None
+    mesh_names: tuple = ()
+    mesh_watertight: tuple = ()
+
+    @cached_property
+    def open_casters(self) -> tuple:
+        """Names of the meshes that cast shadows (seen first in a texel with something behind
+        them: the premise of second-depth shadow mapping) but are not watertight."""
+        if self.triangle_mesh_id is None or not self.mesh_names:
+            return ()
+        casters = _caster_meshes(self.triangle_id, self.second_depth, self.triangle_mesh_id, len(self.mesh_names))
+        return tuple(self.mesh_names[i] for i in np.flatnonzero(casters) if not self.mesh_watertight[i])
 
     @property
     def resolution(self) -> int:
@@ -114,13 +126,6 @@ def render_shadow_map(scene: Scene) -> ShadowMap:
     proj = light.clip_from_view
     tris = scene.triangles()
     results = [rasterize(tris, view, proj, light.resolution, light.resolution) for view in views]
-    # Casters: meshes seen first where something lies behind them (the second-depth premise).
-    caster_ids = set()
-    mesh_of_triangle = scene.triangle_mesh_id()
-    for r in results:
-        behind = (r.second_depth < 1.0) & (r.triangle_id >= 0)
-        caster_ids.update(np.unique(mesh_of_triangle[r.triangle_id[behind]]).tolist())
-    open_casters = tuple(scene.meshes[i].name for i in sorted(caster_ids) if not scene.meshes[i].watertight)
     return ShadowMap(
         depth=np.stack([r.depth for r in results]),
         second_depth=np.stack([r.second_depth for r in results]),
@@ -128,7 +133,20 @@ def render_shadow_map(scene: Scene) -> ShadowMap:
         triangle_id=np.stack([r.triangle_id for r in results]),
         light_view=views, light_proj=proj, light_type=light.type, near=light.near, far=light.far,
         position=np.asarray(light.position, dtype=np.float64), size=light.size,
-        angular_size_deg=light.angular_size_deg, open_casters=open_casters)
+        angular_size_deg=light.angular_size_deg, triangle_mesh_id=scene.triangle_mesh_id(),
+        mesh_names=tuple(m.name for m in scene.meshes), mesh_watertight=tuple(m.watertight for m in scene.meshes))
+
+
+@njit(cache=True)
+def _caster_meshes(triangle_id, second_depth, triangle_mesh_id, n_meshes):
+    """Per mesh: is it the nearest surface of some texel that has a second surface behind it?"""
+    casters = np.zeros(n_meshes, dtype=np.bool_)
+    flat_id = triangle_id.ravel()
+    flat_second = second_depth.ravel()
+    for i in range(flat_id.shape[0]):
+        if flat_id[i] >= 0 and flat_second[i] < 1.0:
+            casters[triangle_mesh_id[flat_id[i]]] = True
+    return casters
 
 
 @njit(cache=True, parallel=True)
@@ -215,6 +233,20 @@ def interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_fr
     return position, normal, geometric_normal
 
 
+@njit(cache=True, parallel=True)
+def _material_kernel(tri_id, triangle_mesh_id, albedos, mask, mesh_id, albedo):
+    """Coverage mask, mesh id and albedo of each pixel from its triangle id (-1 / 0 on background)."""
+    height, width = tri_id.shape
+    for row in prange(height):
+        for col in range(width):
+            t = tri_id[row, col]
+            mask[row, col] = t >= 0
+            m = triangle_mesh_id[t] if t >= 0 else -1
+            mesh_id[row, col] = m
+            for k in range(3):
+                albedo[row, col, k] = albedos[m, k] if m >= 0 else 0.0
+
+
 def render_gbuffer(scene: Scene) -> GBuffer:
     """Rasterize the scene from the camera and fill every G-buffer channel."""
     cam = scene.camera
@@ -223,14 +255,10 @@ def render_gbuffer(scene: Scene) -> GBuffer:
     tris = scene.triangles()
     raster = rasterize(tris, view, proj, cam.width, cam.height)
     position, normal, geometric_normal = interpolate(raster.triangle_id, tris, scene.corner_normals(), view, proj)
-    mask = raster.triangle_id >= 0
-    mesh_of_triangle = scene.triangle_mesh_id()
-    mesh_id = np.where(mask, mesh_of_triangle[np.maximum(raster.triangle_id, 0)] if len(tris) else -1, -1)
-    mesh_id = mesh_id.astype(np.int32)
-    albedos = scene.albedos()
-    albedo = np.zeros((cam.height, cam.width, 3), dtype=np.float32)
-    if len(albedos):
-        albedo[mask] = albedos[mesh_id[mask]]
+    mask = np.empty((cam.height, cam.width), dtype=np.bool_)
+    mesh_id = np.empty((cam.height, cam.width), dtype=np.int32)
+    albedo = np.empty((cam.height, cam.width, 3), dtype=np.float32)
+    _material_kernel(raster.triangle_id, scene.triangle_mesh_id(), scene.albedos(), mask, mesh_id, albedo)
     return GBuffer(position=position, normal=normal, geometric_normal=geometric_normal, albedo=albedo,
                    depth=raster.depth, linear_depth=raster.linear_depth, triangle_id=raster.triangle_id,
                    mesh_id=mesh_id, mask=mask, eye=np.asarray(cam.eye, dtype=np.float64),

@@ -256,6 +256,13 @@ def _raster_band(band, band_rows, width, height, items, start, stop, sub_x, sub_
     """
     row_lo = band * band_rows
     row_hi = min(row_lo + band_rows, height) - 1
+    # Each band clears its own rows: the first touch of the memory happens in parallel.
+    for row in range(row_lo, row_hi + 1):
+        for col in range(width):
+            depth[row, col] = 1.0
+            second_depth[row, col] = 1.0
+            linear_depth[row, col] = np.inf
+            tri_id[row, col] = -1
     for item in range(start, stop):
         s = items[item]
         x0, x1, x2 = sub_x[s, 0], sub_x[s, 1], sub_x[s, 2]
@@ -397,10 +404,11 @@ def rasterize(triangles: np.ndarray, view_from_world: np.ndarray, clip_from_view
                       False)
     band_start, items = _bin_kernel(sub_y, height, BAND_ROWS)
 
-    depth = np.ones((height, width), dtype=np.float32)
-    second_depth = np.ones((height, width), dtype=np.float32)
-    linear_depth = np.full((height, width), np.inf, dtype=np.float32)
-    tri_id = np.full((height, width), -1, dtype=np.int32)
+    # Cleared by the kernel (1.0, 1.0, +inf, -1), band by band.
+    depth = np.empty((height, width), dtype=np.float32)
+    second_depth = np.empty((height, width), dtype=np.float32)
+    linear_depth = np.empty((height, width), dtype=np.float32)
+    tri_id = np.empty((height, width), dtype=np.int32)
     depth_coeffs = np.array([proj[2, 2], proj[2, 3], proj[3, 2], proj[3, 3]])
     _raster_kernel(band_start, items, BAND_ROWS, width, height, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri,
                    depth, second_depth, linear_depth, tri_id, depth_coeffs)
