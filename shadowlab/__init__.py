@@ -17,6 +17,7 @@ from .raster import rasterize  # noqa: E402
 from .scene import Camera, Light, Mesh, Scene, build_mesh, load_scene, scene_from_dict  # noqa: E402
 from .shading import shade  # noqa: E402
 from .techniques import TECHNIQUE_PARAMS, ShadowlabWarning, technique_names, visibility  # noqa: E402
+from .warmup import warmup  # noqa: E402
 
 
 def reference_visibility(scene, gb, samples=1, seed=0, **kwargs):
@@ -28,5 +29,5 @@ def reference_visibility(scene, gb, samples=1, seed=0, **kwargs):
 
 __all__ = ["Camera", "Light", "Mesh", "Scene", "GBuffer", "ShadowMap", "load_scene", "scene_from_dict", "build_mesh",
            "render_shadow_map", "render_gbuffer", "interpolate", "rasterize", "visibility", "shade",
-           "reference_visibility", "technique_names", "TECHNIQUE_PARAMS", "ShadowlabError", "SceneError", "MeshError",
+           "reference_visibility", "warmup", "technique_names", "TECHNIQUE_PARAMS", "ShadowlabError", "SceneError", "MeshError",
            "ParameterError", "ResourceError", "OutputError", "ShadowlabWarning"]

@@ -79,6 +79,13 @@ def cmd_demo(args):
     return 0
 
 
+def cmd_warmup(args):
+    from .warmup import warmup
+
+    print(f"kernels ready in {warmup():.1f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="shadowlab", description="Study real-time shadow mapping on a CPU "
                                      "rasterizer, against ray-traced ground truth.")
@@ -98,6 +105,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_render_args(p, scene_required=False)
     p.add_argument("--out", "-o", default="shadowlab-demo", help="output folder (default: shadowlab-demo)")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("warmup", help="compile every kernel now (or load them from Numba's cache)")
+    p.set_defaults(func=cmd_warmup)
 
     for register in _EXTRA_COMMANDS:
         register(sub)
