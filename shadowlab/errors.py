@@ -19,8 +19,8 @@ class MeshError(ShadowlabError):
     """A mesh cannot be loaded or is invalid (names the mesh index and the problem)."""
 
 
-class ParameterError(ShadowlabError):
-    """A technique name or parameter is unknown or out of range."""
+class ParameterError(ShadowlabError, ValueError):
+    """A technique name, parameter or array argument is unknown, malformed or out of range."""
 
 
 class ResourceError(ShadowlabError):

@@ -84,8 +84,9 @@ def texel_ray(views_inv, proj, ltype, face, resolution, u, v):
         vy = (y_ndc - proj[1, 3]) / proj[1, 1]
         ox, oy, oz = transform_point(m, vx, vy, 0.0)
         return ox, oy, oz, -m[0, 2], -m[1, 2], -m[2, 2]
-    vx = x_ndc / proj[0, 0]
-    vy = y_ndc / proj[1, 1]
+    # gluPerspective-style: x_ndc = P00 x/(-z) - P02 (P02 = 0 unless the frustum is off-centre).
+    vx = (x_ndc + proj[0, 2]) / proj[0, 0]
+    vy = (y_ndc + proj[1, 2]) / proj[1, 1]
     dx = m[0, 0] * vx + m[0, 1] * vy - m[0, 2]
     dy = m[1, 0] * vx + m[1, 1] * vy - m[1, 2]
     dz = m[2, 0] * vx + m[2, 1] * vy - m[2, 2]
@@ -108,8 +109,8 @@ def resolve_texel(views, views_inv, proj, ltype, face, resolution, u, v):
     vx = m[0, 0] * dx + m[0, 1] * dy + m[0, 2] * dz
     vy = m[1, 0] * dx + m[1, 1] * dy + m[1, 2] * dz
     vz = m[2, 0] * dx + m[2, 1] * dy + m[2, 2] * dz
-    nu = (vx / (-vz) * proj[0, 0] + 1.0) * 0.5 * resolution
-    nv = (1.0 - vy / (-vz) * proj[1, 1]) * 0.5 * resolution
+    nu = (vx / (-vz) * proj[0, 0] - proj[0, 2] + 1.0) * 0.5 * resolution
+    nv = (1.0 - (vy / (-vz) * proj[1, 1] - proj[1, 2])) * 0.5 * resolution
     col = min(max(int(nu), 0), resolution - 1)
     row = min(max(int(nv), 0), resolution - 1)
     return new_face, row, col, True

@@ -6,11 +6,9 @@ G-buffer channel.
 """
 from __future__ import annotations
 
-import os
 import platform
 import time
 import warnings
-from pathlib import Path
 
 import numpy as np
 
@@ -107,8 +105,4 @@ def write_render(out_dir, scene: Scene, sm, gb, vis, image, info, pictures: bool
     return written
 
 
-def default_threads_note() -> str:
-    return os.environ.get("NUMBA_NUM_THREADS", "")
-
-
-__all__ = ["render", "write_render", "technique_params", "meta_for", "Path"]
+__all__ = ["render", "write_render", "technique_params", "meta_for"]

@@ -40,7 +40,7 @@ GUARD_BAND_PX = 1 << 21
 # Largest image side the fixed-point range supports with that guard band.
 MAX_RASTER_SIDE = 1 << 16
 # Rows per parallel work item: small enough to balance 2 cores, large enough to amortise.
-BAND_ROWS = 8
+BAND_ROWS = 16
 # Maximum vertices of a triangle clipped by 6 planes (3 + 6) and sub-triangles of its fan.
 MAX_CLIP_VERTS = 9
 MAX_SUBTRIS = MAX_CLIP_VERTS - 2
@@ -73,6 +73,14 @@ def _clip_triangle(tri, m, gx, gy, buf_a, buf_b):
     for i in range(3):
         for r in range(4):
             buf_a[i, r] = m[r, 0] * tri[i, 0] + m[r, 1] * tri[i, 1] + m[r, 2] * tri[i, 2] + m[r, 3]
+    # Most triangles lie inside every plane: keep them as they are.
+    inside = True
+    for i in range(3):
+        x, y, z, w = buf_a[i, 0], buf_a[i, 1], buf_a[i, 2], buf_a[i, 3]
+        if z + w < 0.0 or w - z < 0.0 or x + gx * w < 0.0 or gx * w - x < 0.0 or y + gy * w < 0.0 or gy * w - y < 0.0:
+            inside = False
+    if inside:
+        return 3
     n = 3
     # (coefficients of x, y, z, w) of each plane: inside when the dot product is >= 0.
     for plane in range(6):
@@ -147,17 +155,25 @@ def _snap_polygon(poly, n, width, height, xs, ys, zs, fxs, fys):
 
 
 @njit(cache=True)
-def _emit_fan(xs, ys, zs, fxs, fys, n, tri_index, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri, start):
-    """Write the non-degenerate fan triangles of a snapped polygon from slot ``start``.
+def _emit_fan(xs, ys, zs, fxs, fys, n, tri_index, width, height, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri,
+              start):
+    """Write the fan triangles of a snapped polygon that can cover a pixel centre, from slot ``start``.
 
     Each is stored with positive signed area (vertices swapped if needed: no culling).
-    Returns the number written (or the number that would be written if ``sub_x`` is empty).
+    Triangles with zero area, or whose bounding box holds no pixel centre of the image, are
+    dropped. Returns the number written (or that would be written if ``sub_x`` is empty).
     """
     count = 0
     for k in range(1, n - 1):
         x0, y0, x1, y1, x2, y2 = xs[0], ys[0], xs[k], ys[k], xs[k + 1], ys[k + 1]
         area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
         if area == 0:
+            continue
+        col_lo = max((min(x0, min(x1, x2)) - HALF_PIXEL + SUBPIXEL - 1) // SUBPIXEL, 0)
+        col_hi = min((max(x0, max(x1, x2)) - HALF_PIXEL) // SUBPIXEL, width - 1)
+        row_lo = max((min(y0, min(y1, y2)) - HALF_PIXEL + SUBPIXEL - 1) // SUBPIXEL, 0)
+        row_hi = min((max(y0, max(y1, y2)) - HALF_PIXEL) // SUBPIXEL, height - 1)
+        if col_lo > col_hi or row_lo > row_hi:
             continue
         if sub_x.shape[0] > 0:
             s = start + count
@@ -196,9 +212,11 @@ def _setup_kernel(triangles, clip_from_world, width, height, gx, gy, counts, off
                 continue
             _snap_polygon(poly, n, width, height, xs, ys, zs, fxs, fys)
             if count_only:
-                counts[t] = _emit_fan(xs, ys, zs, fxs, fys, n, t, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri, 0)
+                counts[t] = _emit_fan(xs, ys, zs, fxs, fys, n, t, width, height, sub_x, sub_y, sub_z, sub_fx, sub_fy,
+                                      sub_tri, 0)
             else:
-                _emit_fan(xs, ys, zs, fxs, fys, n, t, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri, offsets[t])
+                _emit_fan(xs, ys, zs, fxs, fys, n, t, width, height, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri,
+                          offsets[t])
 
 
 @njit(cache=True)
