@@ -60,6 +60,8 @@ from typing import Optional, Tuple
 
 import numpy as np
 
+from .errors import ParameterError
+
 __all__ = ["RayCaster", "DEFAULT_CHUNK", "embree_available"]
 
 #: Rays traced per Embree call.  Bounds the float32 staging buffers to
@@ -101,24 +103,24 @@ def _as_rays(origins, directions, tmax=None) -> Tuple[np.ndarray, np.ndarray, Op
     o = np.asarray(origins, dtype=np.float64)
     d = np.asarray(directions, dtype=np.float64)
     if o.ndim != 2 or o.shape[1] != 3:
-        raise ValueError(f"origins must have shape (N, 3), got {o.shape}")
+        raise ParameterError(f"origins must have shape (N, 3), got {o.shape}")
     if d.shape != o.shape:
-        raise ValueError(
+        raise ParameterError(
             f"directions must have the same shape as origins {o.shape}, got {d.shape}"
         )
     if not np.all(np.isfinite(o)):
-        raise ValueError("origins must be finite (found NaN or inf)")
+        raise ParameterError("origins must be finite (found NaN or inf)")
     if not np.all(np.isfinite(d)):
-        raise ValueError("directions must be finite (found NaN or inf)")
+        raise ParameterError("directions must be finite (found NaN or inf)")
     t = None
     if tmax is not None:
         t = np.asarray(tmax, dtype=np.float64)
         if t.ndim == 0:
             t = np.full(o.shape[0], float(t))
         if t.shape != (o.shape[0],):
-            raise ValueError(f"tmax must have shape ({o.shape[0]},) or be a scalar, got {t.shape}")
+            raise ParameterError(f"tmax must have shape ({o.shape[0]},) or be a scalar, got {t.shape}")
         if np.any(np.isnan(t)):
-            raise ValueError("tmax must not contain NaN (inf is allowed)")
+            raise ParameterError("tmax must not contain NaN (inf is allowed)")
     return o, d, t
 
 
@@ -147,16 +149,16 @@ class RayCaster:
                  chunk: int = DEFAULT_CHUNK, robust: bool = True):
         tri = np.asarray(triangles)
         if tri.ndim != 3 or tri.shape[1:] != (3, 3):
-            raise ValueError(f"triangles must have shape (T, 3, 3), got {tri.shape}")
+            raise ParameterError(f"triangles must have shape (T, 3, 3), got {tri.shape}")
         if not np.issubdtype(tri.dtype, np.number):
-            raise ValueError(f"triangles must be numeric, got dtype {tri.dtype}")
+            raise ParameterError(f"triangles must be numeric, got dtype {tri.dtype}")
         tri32 = np.ascontiguousarray(tri, dtype=np.float32)
         if not np.all(np.isfinite(tri32)):
-            raise ValueError("triangles must be finite (NaN/inf, or overflow in float32)")
+            raise ParameterError("triangles must be finite (NaN/inf, or overflow in float32)")
         if int(chunk) < 1:
-            raise ValueError(f"chunk must be >= 1, got {chunk}")
+            raise ParameterError(f"chunk must be >= 1, got {chunk}")
         if threads is not None and int(threads) < 1:
-            raise ValueError(f"threads must be >= 1, got {threads}")
+            raise ParameterError(f"threads must be >= 1, got {threads}")
 
         rtcore_scene, mesh_construction = _import_embreex()
         self.n_triangles: int = int(tri32.shape[0])
@@ -198,7 +200,7 @@ class RayCaster:
         """Unit directions (float64) and the original lengths."""
         length = np.linalg.norm(d, axis=1)
         if np.any(length == 0.0):
-            raise ValueError("directions must be non-zero")
+            raise ParameterError("directions must be non-zero")
         return d / length[:, None], length
 
     # ---------------------------------------------------------------- queries

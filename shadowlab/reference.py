@@ -62,6 +62,8 @@ from typing import Optional
 
 import numpy as np
 
+from .errors import ParameterError
+
 from .raytrace import RayCaster
 
 __all__ = ["RAY_OFFSET_REL", "REFERENCE_CHUNK_RAYS", "reference_visibility", "stratified_grid_shape",
@@ -126,7 +128,7 @@ def stratified_grid_shape(n: int) -> tuple[int, int]:
     rows = largest divisor of n that is <= sqrt(n), cols = n // rows.
     """
     if n < 1:
-        raise ValueError(f"samples must be >= 1, got {n}")
+        raise ParameterError(f"samples must be >= 1, got {n}")
     rows = math.isqrt(n)
     while n % rows:
         rows -= 1
@@ -173,25 +175,25 @@ def _light_params(light) -> dict:
     """Read and validate the light fields used here (float64 world space)."""
     ltype = getattr(light, "type", None)
     if ltype not in LIGHT_TYPES:
-        raise ValueError(f"light.type must be one of {LIGHT_TYPES}, got {ltype!r}")
+        raise ParameterError(f"light.type must be one of {LIGHT_TYPES}, got {ltype!r}")
     p = {"type": ltype}
     if ltype in ("spot", "point"):
         pos = np.asarray(light.position, dtype=np.float64)
         if pos.shape != (3,) or not np.all(np.isfinite(pos)):
-            raise ValueError(f"light.position must be a finite (3,) vector, got {light.position!r}")
+            raise ParameterError(f"light.position must be a finite (3,) vector, got {light.position!r}")
         size = float(getattr(light, "size", 0.0) or 0.0)
         if not (math.isfinite(size) and size >= 0.0):
-            raise ValueError(f"light.size must be finite and >= 0, got {size}")
+            raise ParameterError(f"light.size must be finite and >= 0, got {size}")
         p.update(position=pos, size=size)
     if ltype in ("spot", "directional"):
         basis = [np.asarray(v, dtype=np.float64) for v in light.basis()]
         if len(basis) != 3 or any(v.shape != (3,) or not np.all(np.isfinite(v)) for v in basis):
-            raise ValueError("light.basis() must return three finite (3,) vectors (right, up, forward)")
+            raise ParameterError("light.basis() must return three finite (3,) vectors (right, up, forward)")
         p.update(right=basis[0], up=basis[1], forward=basis[2])
     if ltype == "directional":
         theta = float(getattr(light, "angular_size_deg", 0.0) or 0.0)
         if not (math.isfinite(theta) and 0.0 <= theta < 180.0):
-            raise ValueError(f"light.angular_size_deg must be in [0, 180), got {theta}")
+            raise ParameterError(f"light.angular_size_deg must be in [0, 180), got {theta}")
         p.update(half_tan=math.tan(math.radians(theta) / 2.0))
     return p
 
@@ -276,27 +278,27 @@ def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: b
     t_start = time.perf_counter()
     samples_i = int(samples)
     if samples_i != samples or samples_i < 1:
-        raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
+        raise ParameterError(f"samples must be an integer >= 1, got {samples!r}")
     lp = _light_params(scene.light)
 
     pos = np.asarray(gb.position)
     nrm = np.asarray(gb.geometric_normal)
     mask = np.asarray(gb.mask, dtype=bool)
     if mask.ndim != 2:
-        raise ValueError(f"gb.mask must have shape (H, W), got {mask.shape}")
+        raise ParameterError(f"gb.mask must have shape (H, W), got {mask.shape}")
     H, W = mask.shape
     if pos.shape != (H, W, 3) or nrm.shape != (H, W, 3):
-        raise ValueError(f"gb.position and gb.geometric_normal must have shape {(H, W, 3)}, "
+        raise ParameterError(f"gb.position and gb.geometric_normal must have shape {(H, W, 3)}, "
                          f"got {pos.shape} and {nrm.shape}")
     scale = float(scene.scale)
     if not (math.isfinite(scale) and scale >= 0.0):
-        raise ValueError(f"scene.scale must be finite and >= 0, got {scale}")
+        raise ParameterError(f"scene.scale must be finite and >= 0, got {scale}")
 
     flat_idx = np.flatnonzero(mask.ravel())             # flat pixel indices y*W + x
     p_all = pos.reshape(-1, 3)[flat_idx].astype(np.float64)
     n_all = nrm.reshape(-1, 3)[flat_idx].astype(np.float64)
     if not (np.all(np.isfinite(p_all)) and np.all(np.isfinite(n_all))):
-        raise ValueError("gb.position / gb.geometric_normal must be finite on covered pixels")
+        raise ParameterError("gb.position / gb.geometric_normal must be finite on covered pixels")
 
     soft = samples_i > 1 and _has_extent(lp)
     n = samples_i if soft else 1
@@ -308,7 +310,7 @@ def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: b
     build_seconds = time.perf_counter() - t_build
     chunk = int(chunk_rays) if chunk_rays is not None else REFERENCE_CHUNK_RAYS
     if chunk < 1:
-        raise ValueError(f"chunk_rays must be >= 1, got {chunk_rays}")
+        raise ParameterError(f"chunk_rays must be >= 1, got {chunk_rays}")
     px_per_chunk = max(1, chunk // n)
 
     vis = np.ones(H * W, dtype=np.float32)
