@@ -645,7 +645,9 @@ def compare(theirs: np.ndarray, ours: np.ndarray, tolerance: float) -> dict:
 
 
 def _summary(result: dict) -> dict:
-    return {k: result[k] for k in ("fraction", "count", "total", "mae", "max_abs")}
+    """The JSON-safe numbers of a :func:`compare` result (NaN -> None)."""
+    return {k: (None if isinstance(result[k], float) and not math.isfinite(result[k]) else result[k])
+            for k in ("fraction", "count", "total", "mae", "max_abs")}
 
 
 def _dilate(mask: np.ndarray, steps: int) -> np.ndarray:
@@ -661,11 +663,14 @@ def _dilate(mask: np.ndarray, steps: int) -> np.ndarray:
     return out
 
 
-def _label_edges(labels: np.ndarray) -> np.ndarray:
-    """Pixels with a 4-neighbour of a different label."""
+def _label_edges(labels: np.ndarray, valid: np.ndarray | None = None) -> np.ndarray:
+    """Pixels with a 4-neighbour of a different label (both ``valid``, if given)."""
     out = np.zeros(labels.shape, dtype=bool)
     dr = labels[..., 1:, :] != labels[..., :-1, :]
     dc = labels[..., :, 1:] != labels[..., :, :-1]
+    if valid is not None:
+        dr &= valid[..., 1:, :] & valid[..., :-1, :]
+        dc &= valid[..., :, 1:] & valid[..., :, :-1]
     out[..., 1:, :] |= dr
     out[..., :-1, :] |= dr
     out[..., :, 1:] |= dc
@@ -762,7 +767,7 @@ def regions(kind: str, gb=None, sm=None, ours=None, scene=None) -> dict:
         if kind == "visibility":
             soft = (ours > 0.0) & (ours < 1.0)
             lit = ours >= 1.0
-            boundary = _label_edges(np.where(covered, lit.astype(np.int8), 2)) & covered
+            boundary = _label_edges(lit, valid=covered)
             out["penumbra"] = _dilate(soft | boundary, PENUMBRA_BAND_PX) & covered
             out["outside_light_frustum"] = outside_light_frustum(gb, sm)
     others = np.zeros(covered.shape, dtype=bool)
@@ -900,8 +905,8 @@ def _convention_causes(base: Convention, base_fraction: float, fits: list) -> li
     return causes
 
 
-def likely_causes(kind, scene, gb, sm, technique, params, theirs, ours, base_result, tolerance,
-                  region_masks, where, convention=None, fits=()) -> list:
+def likely_causes(kind, scene, gb, sm, technique, params, theirs, ours, base_result, tolerance, where,
+                  convention=None, fits=()) -> list:
     """Recognisable mistakes that explain most of the difference, best first.
 
     Each is {cause, summary, hint, fraction_if_fixed}: the fraction of pixels that would
@@ -942,7 +947,7 @@ def likely_causes(kind, scene, gb, sm, technique, params, theirs, ours, base_res
             r = compare(theirs, alt, tolerance)
             if r["fraction"] <= EXPLAINS_RATIO * base_fraction:
                 causes.append(_bias_cause(name, r["fraction"], technique))
-        if not any(c["cause"].startswith("bias") for c in causes):
+        if not causes:
             causes += _bias_pattern(theirs, ours, base_result, tolerance, gb, sm)
     # Where the differences are.
     if kind == "visibility" and where.get("outside_light_frustum", {}).get("share", 0) >= DOMINANT_SHARE:
@@ -959,6 +964,8 @@ def likely_causes(kind, scene, gb, sm, technique, params, theirs, ours, base_res
                        "hint": "filter taps or weights differ: use the exported sample_patterns and rotation "
                                "hash, and the same comparison (receiver - bias <= stored)",
                        "fraction_if_fixed": None})
+    # Causes that model the difference exactly first, the closest fit first.
+    causes.sort(key=lambda c: math.inf if c.get("fraction_if_fixed") is None else c["fraction_if_fixed"])
     return causes
 
 
@@ -1018,7 +1025,8 @@ class CheckResult:
         return 0 if self.agree else 1
 
 
-def _expected_shape(kind, scene):
+def _expected_shape(kind, scene) -> tuple:
+    """The shape their buffer must have after conversion: (H, W), (R, R) or (6, R, R)."""
     cam, light = scene.camera, scene.light
     if kind == "shadow_map":
         r = light.resolution
@@ -1102,9 +1110,22 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
         frame = DepthFrame(sm.light_proj, sm.near, sm.far)
 
     channels = raw.shape[-1] if _has_channels(raw, kind) else 0
-    theirs = to_shadowlab(raw, base, kind, frame, loaded.path)
-    _check_shape(theirs, kind, scene, loaded.path)
-    base_result = compare(theirs, ours, tol)
+    if channels and "channel" not in fixed:
+        try:  # a grey image: its colour channels are one, trying each would only repeat it
+            select_channel(raw, None, kind, loaded.path)
+            channels = 0
+        except BufferFileError:
+            pass
+    theirs, base_result, base_problem = None, None, None
+    try:
+        theirs = to_shadowlab(raw, base, kind, frame, loaded.path)
+    except BufferFileError as exc:  # e.g. an RGB image without a channel: --auto tries each
+        if not auto:
+            raise
+        base_problem = str(exc)
+    if theirs is not None:
+        _check_shape(theirs, kind, scene, loaded.path)
+        base_result = compare(theirs, ours, tol)
     # Every plausible convention, best first (used by --auto and by the likely causes).
     fits = []
     for conv in plausible_conventions(kind, base, fixed, channels):
@@ -1112,18 +1133,25 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
             alt = to_shadowlab(raw, conv, kind, frame, loaded.path)
         except (BufferFileError, ParameterError):
             continue
-        fits.append((conv, base_result if conv == base else compare(alt, ours, tol)))
+        if alt.shape != _expected_shape(kind, scene):
+            continue
+        fits.append((conv, base_result if conv == base and base_result is not None else compare(alt, ours, tol)))
     fits.sort(key=lambda cr: (cr[1]["fraction"], cr[1]["mae"] if math.isfinite(cr[1]["mae"]) else math.inf))
     used, result = base, base_result
-    if auto and fits:
+    if auto:
+        if not fits:
+            raise BufferFileError(base_problem or f"{loaded.path}: no convention reads this buffer")
         used, result = fits[0]
         theirs = to_shadowlab(raw, used, kind, frame, loaded.path)
+        _check_shape(theirs, kind, scene, loaded.path)
+        if base_result is None:
+            base_result = result
     agree = result["fraction"] <= frac
 
     masks = regions(kind, gb=gb, sm=sm, ours=ours, scene=scene)
     where = where_summary(result["differ"], masks)
     causes = [] if agree else likely_causes(kind, scene, gb, sm, technique, params, theirs, ours, result, tol,
-                                            masks, where, convention=used, fits=fits)
+                                            where, convention=used, fits=fits)
     reference = _reference_quality(scene, gb, kind, technique, theirs, ours, tol, reference_samples)
 
     report = {
@@ -1137,7 +1165,7 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
         "convention": {"given": base.tokens(), "used": used.tokens(), "auto": bool(auto)},
         "tolerance": tol, "max_fraction": frac,
         "result": _summary(result),
-        "as_given": _summary(base_result),
+        "as_given": _summary(base_result) if base_problem is None else {"unreadable": base_problem},
         "conventions_tried": [{"convention": c.tokens(), **_summary(r)} for c, r in fits],
         "where": where,
         "likely_causes": causes,
@@ -1166,7 +1194,7 @@ def _reference_quality(scene, gb, kind, technique, theirs, ours, tol, samples) -
     out = {"samples": n, "kind": "hard" if n == 1 else "soft"}
     for name, buf in (("theirs", theirs), ("ours", ours)):
         r = compare(buf[mask], ref[mask], tol)
-        out[name] = {"mae": r["mae"], "fraction_beyond_tolerance": r["fraction"]}
+        out[name] = {"mae": _summary(r)["mae"], "fraction_beyond_tolerance": r["fraction"]}
     return out
 
 
@@ -1183,6 +1211,10 @@ def _pct(x: float) -> str:
     return f"{100.0 * x:.2f}%" if x < 0.1 else f"{100.0 * x:.1f}%"
 
 
+def _conv_name(tokens) -> str:
+    return ",".join(tokens) or "shadowlab's own"
+
+
 def verdict_lines(report: dict) -> list:
     """The short, readable verdict printed by ``shadowlab check``."""
     r = report["result"]
@@ -1191,14 +1223,13 @@ def verdict_lines(report: dict) -> list:
     conv = report["convention"]
     if conv["auto"]:
         given = report["as_given"]
-        used = ",".join(conv["used"]) or "shadowlab's own"
-        lines.append(f"auto: best convention {used}: {_pct(r['fraction'])} differ (as given "
-                     f"{','.join(conv['given']) or 'shadowlab conventions'}: {_pct(given['fraction'])})")
+        as_given = _pct(given["fraction"]) if "fraction" in given else "unreadable"
+        lines.append(f"auto: best convention {_conv_name(conv['used'])}: {_pct(r['fraction'])} differ "
+                     f"(as given, {_conv_name(conv['given'])}: {as_given})")
         tried = report["conventions_tried"]
         if len(tried) > 1:
             runner = tried[1]
-            lines.append(f"      runner-up {','.join(runner['convention']) or 'shadowlab conventions'}: "
-                         f"{_pct(runner['fraction'])} differ")
+            lines.append(f"      runner-up {_conv_name(runner['convention'])}: {_pct(runner['fraction'])} differ")
     elif conv["given"]:
         lines.append(f"convention: {','.join(conv['given'])}")
     verdict = "AGREE" if report["verdict"] == "agree" else "DIFFER"
@@ -1263,7 +1294,8 @@ def check_image(check: CheckResult) -> np.ndarray:
         empty_t, empty_o = ~(np.isfinite(theirs) & (theirs < 1.0)), ours >= 1.0
     finite = np.abs(signed[np.isfinite(signed)])
     scale = max(float(finite.max()) if finite.size else 0.0, check.report["tolerance"])
-    panels = [("theirs", _panel_gray(theirs, lo, hi, empty_t)), ("ours (shadowlab)", _panel_gray(ours, lo, hi, empty_o)),
+    panels = [("theirs", _panel_gray(theirs, lo, hi, empty_t)),
+              ("ours (shadowlab)", _panel_gray(ours, lo, hi, empty_o)),
               (f"theirs - ours (red +, blue -, +/-{scale:.3g})", _panel_signed(signed, scale))]
     h, w = theirs.shape
     factor = max(1, int(math.ceil(MIN_PANEL_PX / h)))
