@@ -23,6 +23,7 @@ The inner loop is ``_raster_band``; everything else prepares its input.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -250,10 +251,33 @@ def _bin_kernel(sub_y, height, band_rows):
     return band_count, items
 
 
-@njit(cache=True)
-def _ceil_div(a, b):
-    """ceil(a / b) for int64 with b > 0."""
-    return -((-a) // b)
+@njit(cache=True, inline="always")
+def _edge_span(py, ax, ay, dx, dy, threshold, inv_dy, col_lo, col_hi, width):
+    """Narrow [col_lo, col_hi] to the columns of row ``py`` inside one edge.
+
+    Inside means E(p) = dx (py - ay) - dy (px - ax) >= threshold at the pixel centre
+    px = col * SUBPIXEL + HALF_PIXEL, i.e. base - dy * px >= 0. The crossing column is
+    estimated in floating point and then settled exactly with integer edge functions.
+    """
+    base = dx * (py - ay) + dy * ax - threshold
+    if dy == 0:
+        return (col_lo, np.int64(-1)) if base < 0 else (col_lo, col_hi)
+    est = (base * inv_dy - HALF_PIXEL) / SUBPIXEL
+    c = np.int64(math.floor(min(max(est, -2.0), width + 1.0)))
+    if dy < 0:
+        # Inside for px >= base / dy: the first inside column.
+        c += 1
+        while c > -1 and base - dy * ((c - 1) * SUBPIXEL + HALF_PIXEL) >= 0:
+            c -= 1
+        while c <= width and base - dy * (c * SUBPIXEL + HALF_PIXEL) < 0:
+            c += 1
+        return max(col_lo, c), col_hi
+    # Inside for px <= base / dy: the last inside column.
+    while c < width and base - dy * ((c + 1) * SUBPIXEL + HALF_PIXEL) >= 0:
+        c += 1
+    while c >= 0 and base - dy * (c * SUBPIXEL + HALF_PIXEL) < 0:
+        c -= 1
+    return col_lo, min(col_hi, c)
 
 
 @njit(cache=True)
@@ -302,35 +326,23 @@ def _raster_band(band, band_rows, width, height, items, start, stop, sub_x, sub_
         ymax = max(y0, max(y1, y2))
         r0 = max((ymin - HALF_PIXEL + SUBPIXEL - 1) // SUBPIXEL, row_lo)
         r1 = min((ymax - HALF_PIXEL) // SUBPIXEL, row_hi)
+        # The three edges a -> b, with the top-left rule (y down, positive area): a top edge
+        # is horizontal going right, a left edge goes up; pixel centres exactly on any other
+        # edge are excluded (E >= 1 instead of E >= 0).
+        dxa, dya = x1 - x0, y1 - y0
+        dxb, dyb = x2 - x1, y2 - y1
+        dxc, dyc = x0 - x2, y0 - y2
+        ta = 0 if (dya < 0 or (dya == 0 and dxa > 0)) else 1
+        tb = 0 if (dyb < 0 or (dyb == 0 and dxb > 0)) else 1
+        tc = 0 if (dyc < 0 or (dyc == 0 and dxc > 0)) else 1
+        ia = 1.0 / dya if dya != 0 else 0.0
+        ib = 1.0 / dyb if dyb != 0 else 0.0
+        ic = 1.0 / dyc if dyc != 0 else 0.0
         for row in range(r0, r1 + 1):
             py = np.int64(row) * SUBPIXEL + HALF_PIXEL
-            col_lo = np.int64(0)
-            col_hi = np.int64(width - 1)
-            for e in range(3):
-                if e == 0:
-                    ax, ay, bx, by = x0, y0, x1, y1
-                elif e == 1:
-                    ax, ay, bx, by = x1, y1, x2, y2
-                else:
-                    ax, ay, bx, by = x2, y2, x0, y0
-                dx = bx - ax
-                dy = by - ay
-                # Top-left rule (y down, positive area): a top edge is horizontal going right,
-                # a left edge goes up. Pixel centres on other edges are excluded (E >= 1).
-                threshold = 0 if (dy < 0 or (dy == 0 and dx > 0)) else 1
-                # E(px) = dx * (py - ay) - dy * (px - ax) >= threshold, i.e. -dy * px >= rhs.
-                rhs = threshold - dx * (py - ay) - dy * ax
-                if dy == 0:
-                    if rhs > 0:
-                        col_hi = np.int64(-1)
-                elif dy < 0:
-                    # px >= rhs / (-dy); px = col * SUBPIXEL + HALF_PIXEL
-                    px_min = _ceil_div(rhs, -dy)
-                    col_lo = max(col_lo, _ceil_div(px_min - HALF_PIXEL, SUBPIXEL))
-                else:
-                    # px <= -rhs / dy
-                    px_max = (-rhs) // dy
-                    col_hi = min(col_hi, (px_max - HALF_PIXEL) // SUBPIXEL)
+            col_lo, col_hi = _edge_span(py, x0, y0, dxa, dya, ta, ia, np.int64(0), np.int64(width - 1), width)
+            col_lo, col_hi = _edge_span(py, x1, y1, dxb, dyb, tb, ib, col_lo, col_hi, width)
+            col_lo, col_hi = _edge_span(py, x2, y2, dxc, dyc, tc, ic, col_lo, col_hi, width)
             fpy = (row + 0.5) - fy0
             for col in range(col_lo, col_hi + 1):
                 fpx = (col + 0.5) - fx0
