@@ -54,6 +54,8 @@ DARK_THRESHOLD = 0.5
 EDGE_BAND_PX = 2
 #: Bin edges of geometric n.l for the acne-by-orientation table (0 = grazing, 1 = head-on).
 NDOTL_BIN_EDGES = (0.0, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0)
+#: A profile line is "clean" when its total variation is at most this times its net change.
+MONOTONE_SLACK = 1.3
 #: Profile levels of the penumbra width: the 10% and 90% crossings.
 WIDTH_LEVELS = (0.1, 0.9)
 
@@ -332,7 +334,8 @@ def auto_profile_line(reference, gb, half_length_px: int | None = None, stride: 
     Candidates are the reference's 0.5-crossing pixels (every ``stride``-th); each gives a
     line of +-``half_length_px`` pixels (default 6% of the image height, at least 6) along
     the local gradient of the reference. A candidate is kept when the whole line stays on
-    one mesh (the receiver) and its profile spans 10%..90%; the kept line whose reference
+    the receiver (the mesh covering most pixels), its profile spans 10%..90% and is nearly
+    monotone (total variation <= MONOTONE_SLACK x the net change); the kept line whose reference
     penumbra is widest is returned as ((row0, col0), (row1, col1)), so soft transitions are
     well resolved.
     """
@@ -342,6 +345,7 @@ def auto_profile_line(reference, gb, half_length_px: int | None = None, stride: 
     mask = np.asarray(gb.mask, dtype=bool)
     edge = shadow_boundary(ref, mask)
     gy, gx = np.gradient(np.where(mask, ref, 1.0))
+    receiver = int(np.argmax(np.bincount(np.asarray(gb.mesh_id)[mask]))) if mask.any() else 0
     rows, cols = np.nonzero(edge)
     best, best_width = None, -1.0
     for r, c in list(zip(rows, cols))[::stride]:
@@ -354,7 +358,11 @@ def auto_profile_line(reference, gb, half_length_px: int | None = None, stride: 
         if not (0 <= p0[0] < h and 0 <= p1[0] < h and 0 <= p0[1] < w and 0 <= p1[1] < w):
             continue
         dist, vals, pix = profile(ref, gb, (p0, p1))
-        if len(vals) < 2 * half or len(np.unique(gb.mesh_id[pix[:, 0], pix[:, 1]])) != 1:
+        meshes = np.unique(gb.mesh_id[pix[:, 0], pix[:, 1]])
+        if len(vals) < 2 * half or len(meshes) != 1 or meshes[0] != receiver:
+            continue
+        # A clean transition: the total variation is close to the net change.
+        if np.abs(np.diff(vals)).sum() > MONOTONE_SLACK * abs(vals[-1] - vals[0]):
             continue
         width = transition_width(dist, vals)
         if width is not None and width > best_width:
@@ -459,9 +467,12 @@ def contact_setup(scene, gb, caster: str | None = None, receiver: str | None = N
 
     receiver: the named mesh, else the mesh covering most pixels. caster: the named mesh,
     else the first mesh (scene order) with vertices within TOUCH_REL of its height of the
-    receiver's plane. origin = centroid of the caster's touching vertices; direction = the
-    light direction (light -> origin) projected on the receiver; the strip is a quarter of
-    the caster footprint's radius wide each side and four radii long.
+    receiver's plane whose foot the camera sees (else the first touching one, flagged in the
+    description). origin = centroid of the caster's touching vertices; direction = the light
+    direction (light -> origin) projected on the receiver; foot_s = where that line leaves
+    the convex hull of the touching vertices; the strip is STRIP_REL of the caster's
+    horizontal radius wide each side (at least STRIP_MIN_PX pixel footprints) and
+    LENGTH_REL radii long.
     """
     names = [m.name for m in scene.meshes]
     if receiver is not None:

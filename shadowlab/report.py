@@ -55,7 +55,7 @@ from .techniques import TECHNIQUE_PARAMS, check_params, visibility
 HARD_TECHNIQUES = ("hard", "bias", "second_depth")
 SOFT_TECHNIQUES = ("pcf", "pcss", "vsm", "esm")
 #: Sweeps run when the user gives none: the bias trade-off and the tap-count study.
-DEFAULT_SWEEPS = ("bias.constant_bias=0,0.0001,0.0003,0.001,0.003,0.01+slope_bias=0",
+DEFAULT_SWEEPS = ("bias.constant_bias=0,0.0001,0.0003,0.001,0.003,0.01,0.03,0.05+slope_bias=0+max_bias=0.05",
                   "pcf.size=1,3,5,7,9", "pcss.filter_samples=4,16,64")
 #: Parameters whose sweeps go into the bias trade-off plot.
 BIAS_KEYS = ("constant_bias", "slope_bias", "normal_offset", "linear_bias", "blocker_bias")
@@ -67,6 +67,8 @@ THUMB_WIDTH = 360
 SHEET_COLUMNS = 4
 #: Heat-map range of vis - reference.
 ERROR_RANGE = 1.0
+#: Colour of pixels the metrics exclude, in the heat maps.
+EXCLUDED_GRAY = (0.6, 0.6, 0.6)
 
 
 @dataclass
@@ -186,6 +188,11 @@ def plan_runs(techniques, sweeps=None, fixed=None) -> list:
         for tech, key, values, extra in parse_sweep(spec, techniques):
             for v in values:
                 runs.append(Run(tech, {**fixed.get(tech, {}), **extra, key: v}, sweep=f"{tech}.{key}", value=v))
+    for run in runs:  # every value checked before any rendering
+        try:
+            check_params(run.technique, run.params)
+        except ParameterError as exc:
+            raise ParameterError(f"{run.label}: {exc}") from None
     return runs
 
 
@@ -305,8 +312,8 @@ def report_dict(res) -> dict:
         "timings_s": res["timings"],
         "profile_line": res["line"],
         "contact": {"description": res["contact"],
-                    "origin": None if ck is None else list(map(float, ck["origin"])),
-                    "direction": None if ck is None else list(map(float, ck["direction"]))},
+                    "setup": None if ck is None else {k: (v.tolist() if isinstance(v, np.ndarray) else v)
+                                                      for k, v in ck.items()}},
         "thresholds": {"ref_eps": metrics.REF_EPS, "dark_threshold": metrics.DARK_THRESHOLD,
                        "edge_band_px": metrics.EDGE_BAND_PX},
         "runs": [{k: v for k, v in r.items() if k != "vis"} for r in res["runs"]],
@@ -362,18 +369,26 @@ def report_markdown(res, files) -> str:
     for r in res["runs"]:
         m, g = r["metrics"], r["contact_gap"] or {}
         gap = "never" if g.get("never_shadowed") else _num(g.get("gap_world"))
+        gap_tex = _num(g.get("gap_texels"), ".1f")
+        if g.get("foot_visible") is False:
+            gap = gap_tex = "hidden"
         lines.append(f"| {r['label']} | {r['reference']} | {_pct(m['acne'])} | {_pct(m['leak'])} | {_num(m['mae'])} | "
                      f"{_num(m['rmse'])} | {_num(m['penumbra_mae'])} | {_num(m['edge_mae'])} | "
-                     f"{_pct(m['edge_misclassified'])} | {gap} | {_num(g.get('gap_texels'), '.1f')} | "
+                     f"{_pct(m['edge_misclassified'])} | {gap} | {gap_tex} | "
                      f"{_num(m.get('penumbra_width'))} | {_num(r['vs_other_reference']['mae'])} | "
                      f"{r['seconds'] * 1e3:.1f} |")
-    base = [r for r in res["runs"] if r["sweep"] is None]
+    base = res["runs"]
     if base and base[0]["metrics"]["acne_by_ndotl"]:
         bins = base[0]["metrics"]["acne_by_ndotl"]
         lines += ["", "## Acne by surface orientation (geometric n.l), %", "",
                   "| run | " + " | ".join(f"{b['ndotl_lo']:g}-{b['ndotl_hi']:g}" for b in bins) + " |",
                   "|---|" + "---|" * len(bins),
-                  "| lit pixels | " + " | ".join(str(b["lit_pixels"]) for b in bins) + " |"]
+                  ]
+        for refname in ("hard", "soft"):
+            first = next((r for r in base if r["reference"] == refname), None)
+            if first is not None:
+                lines.append(f"| lit pixels ({refname} ref) | "
+                             + " | ".join(str(b["lit_pixels"]) for b in first["metrics"]["acne_by_ndotl"]) + " |")
         for r in base:
             lines.append(f"| {r['label']} | " + " | ".join(_pct(b["acne"]) for b in r["metrics"]["acne_by_ndotl"])
                          + " |")
@@ -390,7 +405,8 @@ def report_markdown(res, files) -> str:
               "miscl. = binary decision differs from the reference's.",
               "* gap: along the light direction projected on the receiver, from the caster's foot: where the "
               "technique's shadow starts minus where the reference's starts ('never': the technique "
-              "does not shadow the strip at all); texels = gap / shadow-map texel width at the foot.",
+              "does not shadow the strip at all; 'hidden': the camera does not see the receiver at the caster's foot); "
+              "texels = gap / shadow-map texel width at the foot.",
               "* penumbra width: 10%-90% transition distance along the profile line.",
               "* time: the technique's visibility call only.", "", "## Figures", ""]
     lines += [f"![{name}]({name})" for name in files if name.endswith(".png")]
@@ -442,10 +458,12 @@ def contact_sheet(res, runs, path, title):
     cells = [("reference (hard, 1 ray)", res["reference_hard"], res["reference_hard"] - res["reference_soft"],
               "hard ref − soft ref"),
              (f"reference (soft, {res['samples']} rays)", res["reference_soft"], None, "")]
+    valid, _ = metrics.valid_pixels(res["reference_soft"], res["reference_soft"], gb, res["sm"])
+    cells[0] = cells[0][:2] + (np.where(valid, cells[0][2], np.nan),) + cells[0][3:]
     for r in runs:
         ref = res["reference_" + r["reference"]]
         m = r["metrics"]
-        cells.append((r["label"], r["vis"], r["vis"] - ref,
+        cells.append((r["label"], r["vis"], np.where(valid, r["vis"] - ref, np.nan),
                       f"vs {r['reference']}: acne {_pct(m['acne'])}% leak {_pct(m['leak'])}% MAE {_num(m['mae'], '.3f')}"))
     cols = min(SHEET_COLUMNS, len(cells))
     rows = int(math.ceil(len(cells) / cols))
@@ -463,15 +481,21 @@ def contact_sheet(res, runs, path, title):
         label, vis, err, caption = cells[i]
         ax_top.imshow(_thumb(to_srgb8(shade(scene, gb, vis))))
         ax_top.set_title(label, fontsize=10)
-        if err is not None:
-            heat = ax_bot.imshow(_thumb(np.where(gb.mask, err, 0.0)), cmap="RdBu_r", vmin=-ERROR_RANGE,
-                                 vmax=ERROR_RANGE)
+        if err is None:
+            ax_bot.text(0.5, 0.5, "the truth of the soft techniques\n(pcf, pcss, vsm, esm)", ha="center",
+                        va="center", fontsize=9, transform=ax_bot.transAxes)
+        else:
+            import matplotlib
+
+            cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad=EXCLUDED_GRAY)
+            heat = ax_bot.imshow(_thumb(err), cmap=cmap, vmin=-ERROR_RANGE, vmax=ERROR_RANGE)
             ax_bot.set_title(caption, fontsize=8)
-    fig.suptitle(title + "   (heat maps: vis − reference; blue = too dark, red = too bright)", fontsize=11)
-    fig.tight_layout(rect=(0, 0, 0.97, 0.97))
+    fig.suptitle(title + "\nheat maps: vis − reference on measured pixels (blue = too dark, red = too bright; "
+                         "gray = not measured: background, outside the light frustum or facing away)", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 0.93, 0.97))
     if heat is not None:
-        cax = fig.add_axes([0.975, 0.3, 0.01, 0.4])
-        fig.colorbar(heat, cax=cax)
+        cax = fig.add_axes([0.945, 0.3, 0.012, 0.4])
+        fig.colorbar(heat, cax=cax, label="vis − reference")
     _save_fig(fig, path)
     plt.close(fig)
 
@@ -502,7 +526,8 @@ def plot_bias_tradeoff(res, path):
         ax.set_xlabel(f"{sweep} ({TECHNIQUE_PARAMS[rs[0]['technique']][sweep.split('.')[1]].unit})")
         ax.set_ylabel("% of pixels")
         ax.grid(True, alpha=0.3)
-        gaps = [r["contact_gap"]["gap_world"] if r["contact_gap"] else None for r in rs]
+        gaps = [r["contact_gap"]["gap_world"] if r["contact_gap"] and r["contact_gap"].get("foot_visible") is not False
+                else None for r in rs]
         if any(g is not None for g in gaps):
             ax2 = ax.twinx()
             ax2.plot(x, [np.nan if g is None else g for g in gaps], "^--", color="tab:green",
