@@ -226,6 +226,21 @@ def _lookup_point(views, views_inv, proj, ltype, light_pos, resolution, texel_fa
     return x, y, z, face_of_point(ltype, light_pos, x, y, z)
 
 
+@njit(cache=True, inline="always")
+def _receiver(position, gnormal, row, col, views, views_inv, proj, ltype, light_pos, resolution, texel_factor,
+              normal_offset):
+    """The receiver at pixel (row, col): its world point p, geometric normal n, lookup point q
+    (p moved by the normal offset), the face and map position (u, v) of q, and q's window and
+    linear depth there. ``inside`` is False outside the light frustum, where pixels are lit."""
+    x, y, z = np.float64(position[row, col, 0]), np.float64(position[row, col, 1]), np.float64(position[row, col, 2])
+    nx, ny, nz = np.float64(gnormal[row, col, 0]), np.float64(gnormal[row, col, 1]), np.float64(gnormal[row, col, 2])
+    qx, qy, qz, face = _lookup_point(views, views_inv, proj, ltype, light_pos, resolution, texel_factor,
+                                     normal_offset, x, y, z, nx, ny, nz)
+    u, v, d, lin, ok = project_in_face(views, proj, face, resolution, qx, qy, qz)
+    inside = ok and in_depth_range(d) and (ltype == POINT or (0.0 <= u < resolution and 0.0 <= v < resolution))
+    return inside, x, y, z, nx, ny, nz, qx, qy, qz, face, u, v, d, lin
+
+
 # ---------------------------------------------------------------------------------------
 # hard / bias / pcf: depth-comparison techniques sharing one kernel
 
@@ -294,12 +309,10 @@ def _comparison_kernel(position, gnormal, mask, depth_map, views, views_inv, pro
             if not mask[row, col]:
                 out[row, col] = 1.0
                 continue
-            x, y, z = np.float64(position[row, col, 0]), np.float64(position[row, col, 1]), np.float64(position[row, col, 2])
-            nx, ny, nz = np.float64(gnormal[row, col, 0]), np.float64(gnormal[row, col, 1]), np.float64(gnormal[row, col, 2])
-            qx, qy, qz, face = _lookup_point(views, views_inv, proj, ltype, light_pos, resolution, texel_factor,
-                                             normal_offset, x, y, z, nx, ny, nz)
-            u, v, d, lin, ok = project_in_face(views, proj, face, resolution, qx, qy, qz)
-            if not ok or not in_depth_range(d) or (ltype != POINT and not (0.0 <= u < resolution and 0.0 <= v < resolution)):
+            inside, x, y, z, nx, ny, nz, qx, qy, qz, face, u, v, d, lin = _receiver(
+                position, gnormal, row, col, views, views_inv, proj, ltype, light_pos, resolution, texel_factor,
+                normal_offset)
+            if not inside:
                 out[row, col] = 1.0  # outside the light frustum: lit
                 continue
             lx, ly, lz = _light_direction(ltype, light_pos, views_inv, x, y, z)
@@ -453,8 +466,8 @@ def pcf(gb, sm, kernel, size, radius, samples, rotate, seed, receiver_plane, con
 
 
 @njit(cache=True, parallel=True)
-def _second_depth_kernel(position, mask, depth_map, second_map, views, proj, ltype, light_pos, midpoint,
-                         constant, out):
+def _second_depth_kernel(position, gnormal, mask, depth_map, second_map, views, views_inv, proj, ltype, light_pos,
+                         midpoint, constant, out):
     height, width = mask.shape
     resolution = depth_map.shape[1]
     for row in prange(height):
@@ -462,13 +475,12 @@ def _second_depth_kernel(position, mask, depth_map, second_map, views, proj, lty
             if not mask[row, col]:
                 out[row, col] = 1.0
                 continue
-            x, y, z = np.float64(position[row, col, 0]), np.float64(position[row, col, 1]), np.float64(position[row, col, 2])
-            face = face_of_point(ltype, light_pos, x, y, z)
-            u, v, d, lin, ok = project_in_face(views, proj, face, resolution, x, y, z)
-            if not ok or not in_depth_range(d) or not (0.0 <= u < resolution and 0.0 <= v < resolution):
+            inside, x, y, z, nx, ny, nz, qx, qy, qz, face, u, v, d, lin = _receiver(
+                position, gnormal, row, col, views, views_inv, proj, ltype, light_pos, resolution, 0.0, 0.0)
+            if not inside:
                 out[row, col] = 1.0
                 continue
-            r, c = int(v), int(u)
+            face, r, c, ok = locate_texel(views, views_inv, proj, ltype, face, resolution, u, v)
             first = np.float64(depth_map[face, r, c])
             second = np.float64(second_map[face, r, c])
             threshold = 0.5 * (first + second) if midpoint else second
@@ -483,8 +495,8 @@ def second_depth(gb, sm, variant, constant_bias):
                       f"or acne on them", ShadowlabWarning, stacklevel=3)
     views, views_inv, proj, ltype, light_pos = light_arrays(sm)
     out = np.empty(gb.mask.shape, dtype=np.float32)
-    _second_depth_kernel(gb.position, gb.mask, sm.depth, sm.second_depth, views, proj, ltype, light_pos,
-                         variant == "midpoint", float(constant_bias), out)
+    _second_depth_kernel(gb.position, gb.geometric_normal, gb.mask, sm.depth, sm.second_depth, views, views_inv, proj,
+                         ltype, light_pos, variant == "midpoint", float(constant_bias), out)
     return out
 
 
@@ -514,12 +526,10 @@ def _pcss_kernel(position, gnormal, mask, linear_map, views, views_inv, proj, lt
             if not mask[row, col]:
                 out[row, col] = 1.0
                 continue
-            x, y, z = np.float64(position[row, col, 0]), np.float64(position[row, col, 1]), np.float64(position[row, col, 2])
-            nx, ny, nz = np.float64(gnormal[row, col, 0]), np.float64(gnormal[row, col, 1]), np.float64(gnormal[row, col, 2])
-            qx, qy, qz, face = _lookup_point(views, views_inv, proj, ltype, light_pos, resolution, texel_factor,
-                                             normal_offset, x, y, z, nx, ny, nz)
-            u, v, d, z_receiver, ok = project_in_face(views, proj, face, resolution, qx, qy, qz)
-            if not ok or not in_depth_range(d) or (ltype != POINT and not (0.0 <= u < resolution and 0.0 <= v < resolution)):
+            inside, x, y, z, nx, ny, nz, qx, qy, qz, face, u, v, d, z_receiver = _receiver(
+                position, gnormal, row, col, views, views_inv, proj, ltype, light_pos, resolution, texel_factor,
+                normal_offset)
+            if not inside:
                 out[row, col] = 1.0
                 continue
             # Per-pixel decorrelation: rotate a disk pattern; shift a square grid within one
@@ -725,7 +735,7 @@ def _bilinear(maps, views, views_inv, proj, ltype, resolution, face, u, v, chann
 
 
 @njit(cache=True, parallel=True)
-def _filterable_kernel(position, mask, maps, views, views_inv, proj, ltype, light_pos, near, far, method,
+def _filterable_kernel(position, gnormal, mask, maps, views, views_inv, proj, ltype, light_pos, near, far, method,
                        min_variance, bleed, exponent, out):
     height, width = mask.shape
     resolution = maps.shape[2]
@@ -734,10 +744,9 @@ def _filterable_kernel(position, mask, maps, views, views_inv, proj, ltype, ligh
             if not mask[row, col]:
                 out[row, col] = 1.0
                 continue
-            x, y, z = np.float64(position[row, col, 0]), np.float64(position[row, col, 1]), np.float64(position[row, col, 2])
-            face = face_of_point(ltype, light_pos, x, y, z)
-            u, v, d, lin, ok = project_in_face(views, proj, face, resolution, x, y, z)
-            if not ok or not in_depth_range(d) or (ltype != POINT and not (0.0 <= u < resolution and 0.0 <= v < resolution)):
+            inside, x, y, z, nx, ny, nz, qx, qy, qz, face, u, v, d, lin = _receiver(
+                position, gnormal, row, col, views, views_inv, proj, ltype, light_pos, resolution, 0.0, 0.0)
+            if not inside:
                 out[row, col] = 1.0
                 continue
             t = min(max((lin - near) / (far - near), 0.0), 1.0)
@@ -761,7 +770,7 @@ def _filterable_kernel(position, mask, maps, views, views_inv, proj, ltype, ligh
 def _filterable(gb, sm, maps, method, min_variance=0.0, bleed=0.0, exponent=0.0):
     views, views_inv, proj, ltype, light_pos = light_arrays(sm)
     out = np.empty(gb.mask.shape, dtype=np.float32)
-    _filterable_kernel(gb.position, gb.mask, np.ascontiguousarray(maps), views, views_inv, proj, ltype, light_pos,
+    _filterable_kernel(gb.position, gb.geometric_normal, gb.mask, np.ascontiguousarray(maps), views, views_inv, proj, ltype, light_pos,
                        float(sm.near), float(sm.far), method, float(min_variance), float(bleed), float(exponent), out)
     return out
 
