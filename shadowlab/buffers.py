@@ -126,11 +126,13 @@ def render_shadow_map(scene: Scene) -> ShadowMap:
     proj = light.clip_from_view
     tris = scene.triangles()
     results = [rasterize(tris, view, proj, light.resolution, light.resolution) for view in views]
+    # One face: add the face axis as a view (a copy of four full maps costs as much as the pass).
+    stack = (lambda arrays: arrays[0][None]) if len(results) == 1 else np.stack
     return ShadowMap(
-        depth=np.stack([r.depth for r in results]),
-        second_depth=np.stack([r.second_depth for r in results]),
-        linear_depth=np.stack([r.linear_depth for r in results]),
-        triangle_id=np.stack([r.triangle_id for r in results]),
+        depth=stack([r.depth for r in results]),
+        second_depth=stack([r.second_depth for r in results]),
+        linear_depth=stack([r.linear_depth for r in results]),
+        triangle_id=stack([r.triangle_id for r in results]),
         light_view=views, light_proj=proj, light_type=light.type, near=light.near, far=light.far,
         position=np.asarray(light.position, dtype=np.float64), size=light.size,
         angular_size_deg=light.angular_size_deg, triangle_mesh_id=scene.triangle_mesh_id(),

@@ -5,8 +5,9 @@ the visibility images are compared per pixel. The passes and the techniques are 
 same algorithm, so the only differences are float32 (GLSL) against float64 arithmetic
 on float32 buffers: a receiver within rounding of the stored depth (hard shadows' acne
 boundaries, where receiver depth equals the texel-centre depth) or a tap within rounding
-of a texel boundary can go either way. Measured on the demo scene: hard differs on
-0.009 % of pixels, pcf 5x5 on 0.005 %, bias on none, pcss mean |diff| < 1e-7.
+of a texel boundary can go either way. Measured on the demo scene (spot / directional):
+hard differs on 0.009 % / 0.005 % of pixels, pcf 5x5 and bias on none, pcss mean
+|diff| 6e-8 / 1.3e-7.
 """
 from __future__ import annotations
 
@@ -30,8 +31,10 @@ DIFF_TOL = 1e-3
 # 5e-5 (pcf 5x5), 0 (bias): the float32 rounding cases above; the bound leaves 5x headroom
 # and is far below the 30 % acne of 'hard' that a wrong texel mapping or depth would flip.
 MAX_DIFF_FRACTION = 5e-3
-# PCSS is continuous in the tap positions: bound the mean absolute difference instead.
-MAX_PCSS_MEAN_ABS = 2e-3
+# PCSS: measured mean |diff| 6e-8 (spot) and 1.3e-7 (directional), 0 % / 0.002 % of pixels
+# beyond DIFF_TOL. The bound is ~100x that, yet a changed tap pattern (e.g. an inclusive
+# blocker grid) gives 2e-4 and 1.5 % of pixels, so the test follows shadowlab's definition.
+MAX_PCSS_MEAN_ABS = 2e-5
 # Light-pass depth, window units: llvmpipe evaluates the depth plane in float32 from the
 # vertices (measured max 3e-7 spot, 1.1e-6 directional), shadowlab in float64.
 WINDOW_DEPTH_TOL = 4e-6
@@ -114,7 +117,9 @@ def test_pcss_agrees(gl, case, params):
     scene, sm, gb, geom = case
     ref = sl.visibility(gb, sm, "pcss", **params)
     vis = _gl_visibility(gl, scene, geom, "pcss", params)
-    assert float(np.abs(vis - ref).mean()) < MAX_PCSS_MEAN_ABS
+    diff = np.abs(vis - ref)
+    assert float(diff.mean()) < MAX_PCSS_MEAN_ABS
+    assert float((diff > DIFF_TOL).mean()) <= MAX_DIFF_FRACTION
     penumbra = (ref > 0.05) & (ref < 0.95)
     assert penumbra.mean() > 0.001  # soft edges exist, so the filter path is exercised
 

@@ -204,8 +204,9 @@ void texel_ray(float u, float v, out vec3 o, out vec3 dir) {
     o = (light_view_inv * vec4(vx, vy, 0.0, 1.0)).xyz;
     dir = -light_view_inv[2].xyz;
 #else
-    float vx = xn / light_proj[0][0];
-    float vy = yn / light_proj[1][1];
+    // x_ndc = P00 x / (-z) - P02 (P02 = 0 unless the frustum is off-centre).
+    float vx = (xn + light_proj[2][0]) / light_proj[0][0];
+    float vy = (yn + light_proj[2][1]) / light_proj[1][1];
     o = light_view_inv[3].xyz;
     dir = mat3(light_view_inv) * vec3(vx, vy, -1.0);
 #endif
@@ -228,6 +229,32 @@ bool plane_depth(float u, float v, vec3 q, vec3 n, bool linear, out float depth)
     return ok;
 }
 
+// Per-texel change (along u, along v) of the receiver plane's depth at (u, v): window depth
+// (and 1/linear depth for spot lights, linear depth for directional ones) is affine in
+// (u, v) across a plane (shadowlab.techniques._plane_gradient).
+vec2 plane_gradient(float u, float v, vec3 q, vec3 n, float depth, bool linear) {
+    float du, dv;
+    if (!plane_depth(u + 1.0, v, q, n, linear, du) || !plane_depth(u, v + 1.0, q, n, linear, dv)) return vec2(0.0);
+#if LTYPE == 0
+    if (linear) return vec2(1.0 / du - 1.0 / depth, 1.0 / dv - 1.0 / depth);
+#endif
+    return vec2(du - depth, dv - depth);
+}
+
+// Linear depth of the receiver plane at a tap offset (du, dv) texels from the receiver.
+float receiver_linear(float z, vec2 g, float du, float dv) {
+#if USE_PLANE
+#if LTYPE == 1
+    return z + du * g.x + dv * g.y;
+#else
+    float inv = 1.0 / z + du * g.x + dv * g.y;
+    return inv > 0.0 ? 1.0 / inv : uintBitsToFloat(0x7f800000u);
+#endif
+#else
+    return z;
+#endif
+}
+
 float slope_bias_of(float cos_theta) {
     float c = clamp(cos_theta, 0.0, 1.0);
     float b;
@@ -236,10 +263,11 @@ float slope_bias_of(float cos_theta) {
     return min(b, max_bias);
 }
 
-float compare_at(float u, float v, vec3 q, vec3 n, float d, float b) {
+// g: the receiver plane's window-depth gradient from (u0, v0) (zero without the plane).
+float compare_at(float u, float v, float d, float b, float u0, float v0, vec2 g) {
     if (!on_map(u, v)) return 1.0;
 #if USE_PLANE
-    if (!plane_depth(u, v, q, n, false, d)) return 1.0;
+    d = d + (u - u0) * g.x + (v - v0) * g.y;
 #endif
     return (d - b <= texelFetch(depth_map, map_texel(u, v), 0).r) ? 1.0 : 0.0;
 }
@@ -267,23 +295,27 @@ float visibility(vec3 p, vec3 n, int row, int col) {
     l = ll == 0.0 ? vec3(0.0, 0.0, 1.0) : l / ll;
 #endif
     float b = slope_bias_of(dot(n, l));
+    vec2 g = vec2(0.0);
+#if USE_PLANE
+    g = plane_gradient(u, v, q, n, d, false);
+#endif
 #if KERNEL == 0
-    return compare_at(u, v, q, n, d, b);
+    return compare_at(u, v, d, b, u, v, g);
 #elif KERNEL == 1
     float cu = floor(u) + 0.5, cv = floor(v) + 0.5;
     float acc = 0.0;
     for (int j = -BOX_HALF; j <= BOX_HALF; ++j)
         for (int i = -BOX_HALF; i <= BOX_HALF; ++i)
-            acc += compare_at(cu + float(i), cv + float(j), q, n, d, b);
+            acc += compare_at(cu + float(i), cv + float(j), d, b, u, v, g);
     return acc / float((2 * BOX_HALF + 1) * (2 * BOX_HALF + 1));
 #elif KERNEL == 4
     float bu = u - 0.5, bv = v - 0.5;
     float iu = floor(bu), iv = floor(bv);
     float fu = bu - iu, fv = bv - iv;
-    float c00 = compare_at(iu + 0.5, iv + 0.5, q, n, d, b);
-    float c10 = compare_at(iu + 1.5, iv + 0.5, q, n, d, b);
-    float c01 = compare_at(iu + 0.5, iv + 1.5, q, n, d, b);
-    float c11 = compare_at(iu + 1.5, iv + 1.5, q, n, d, b);
+    float c00 = compare_at(iu + 0.5, iv + 0.5, d, b, u, v, g);
+    float c10 = compare_at(iu + 1.5, iv + 0.5, d, b, u, v, g);
+    float c01 = compare_at(iu + 0.5, iv + 1.5, d, b, u, v, g);
+    float c11 = compare_at(iu + 1.5, iv + 1.5, d, b, u, v, g);
     return (c00 * (1.0 - fu) + c10 * fu) * (1.0 - fv) + (c01 * (1.0 - fu) + c11 * fu) * fv;
 #else
     float angle = rotate != 0 ? 2.0 * PI * pixel_hash(row, col, seed) : 0.0;
@@ -291,7 +323,7 @@ float visibility(vec3 p, vec3 n, int row, int col) {
     float acc = 0.0;
     for (int k = 0; k < NTAPS; ++k) {
         vec2 t = taps[k];
-        acc += compare_at(u + (t.x * ca - t.y * sa), v + (t.x * sa + t.y * ca), q, n, d, b);
+        acc += compare_at(u + (t.x * ca - t.y * sa), v + (t.x * sa + t.y * ca), d, b, u, v, g);
     }
     return acc / float(NTAPS);
 #endif
@@ -310,6 +342,10 @@ float visibility(vec3 p, vec3 n, int row, int col) {
 #else
     float tpw = 1.0 / (texel_factor * z_receiver);
 #endif
+    vec2 g = vec2(0.0);
+#if USE_PLANE
+    g = plane_gradient(u, v, q, n, z_receiver, true);
+#endif
     float min_blocker = texelFetch(min_blocker_map, ivec2(0, 0), 0).r;
     if (isinf(min_blocker)) min_blocker = near;
     float search;
@@ -327,15 +363,17 @@ float visibility(vec3 p, vec3 n, int row, int col) {
     int blocker_count = 0;
     for (int k = 0; k < BLOCKER_N * BLOCKER_N; ++k) {
         if (search == 0.0 && k > 0) break;   // a zero-size region is one texel
-        float gu = (float(k % BLOCKER_N) + 0.5) / float(BLOCKER_N) * 2.0 - 1.0;
-        float gv = (float(k / BLOCKER_N) + 0.5) / float(BLOCKER_N) * 2.0 - 1.0;
+        // Inclusive grid (grid_taps(..., inclusive=True)): reaches the region's edges.
+#if BLOCKER_N > 1
+        float gu = -1.0 + 2.0 * float(k % BLOCKER_N) / float(BLOCKER_N - 1);
+        float gv = -1.0 + 2.0 * float(k / BLOCKER_N) / float(BLOCKER_N - 1);
+#else
+        float gu = 0.0, gv = 0.0;
+#endif
         float tu = u + search * gu, tv = v + search * gv;
         if (!on_map(tu, tv)) continue;
         float stored = texelFetch(linear_map, map_texel(tu, tv), 0).r;
-        float zr = z_receiver;
-#if USE_PLANE
-        if (!plane_depth(tu, tv, q, n, true, zr)) continue;
-#endif
+        float zr = receiver_linear(z_receiver, g, tu - u, tv - v);
         if (stored < zr - blocker_bias) { blocker_sum += stored; blocker_count += 1; }
     }
     if (blocker_count == 0) return 1.0;
@@ -363,12 +401,8 @@ float visibility(vec3 p, vec3 n, int row, int col) {
             if (w == 0.0) continue;
             float lit = 1.0;
             if (on_map(cu, cv)) {
-                float zr = z_receiver;
-                bool comparable = true;
-#if USE_PLANE
-                comparable = plane_depth(cu, cv, q, n, true, zr);
-#endif
-                if (comparable && zr - linear_bias > texelFetch(linear_map, map_texel(cu, cv), 0).r) lit = 0.0;
+                float zr = receiver_linear(z_receiver, g, cu - u, cv - v);
+                if (zr - linear_bias > texelFetch(linear_map, map_texel(cu, cv), 0).r) lit = 0.0;
             }
             tap += w * lit;
         }
