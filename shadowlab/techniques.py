@@ -19,8 +19,13 @@ import numpy as np
 from numba import njit, prange
 
 from .errors import ParameterError, closest
-from .lightspace import (DIRECTIONAL, POINT, face_of_point, in_depth_range, light_arrays, pixel_hash,
+from .lightspace import (DIRECTIONAL, POINT, face_of_point, transform_point, in_depth_range, light_arrays, pixel_hash,
                          locate_texel, project_in_face, receiver_depth_at_tap, resolve_texel)
+
+
+# A receiver plane whose normal is this close to perpendicular to the light rays (cosine) is
+# edge-on: its depth gradient is unbounded and the receiver-plane bias is not applied.
+EDGE_ON = 1e-9
 
 
 class ShadowlabWarning(UserWarning):
@@ -278,23 +283,40 @@ def _compare(depth_map, views, views_inv, proj, ltype, resolution, face, u, v, q
                              nx, ny, nz, bias, use_plane)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _plane_gradient(views, views_inv, proj, ltype, resolution, face, u, v, qx, qy, qz, nx, ny, nz, depth, linear):
     """Per-texel change (along u, along v) of the receiver plane's depth at map position (u, v).
 
-    Window depth (and 1/linear depth for perspective lights, linear depth for orthographic
-    ones) is affine in (u, v) across a plane, so one-texel differences give it exactly.
-    Returns (0, 0) when the plane is seen edge-on.
+    Across a plane, window depth is affine in (u, v) (and so is 1/linear depth for perspective
+    lights, linear depth for orthographic ones), with the closed-form gradient below: the plane
+    n.X = c in the face's view space, met by the light ray through NDC (x, y). Returns (0, 0)
+    when the plane is seen edge-on. ``u``, ``v``, ``depth`` and ``views_inv`` are unused: the
+    gradient of an affine function is the same everywhere.
     """
-    du = receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, u + 1.0, v, face,
-                               qx, qy, qz, nx, ny, nz, True, linear)
-    dv = receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, u, v + 1.0, face,
-                               qx, qy, qz, nx, ny, nz, True, linear)
-    if du != du or dv != dv:
+    m = views[face]
+    vnx = m[0, 0] * nx + m[0, 1] * ny + m[0, 2] * nz
+    vny = m[1, 0] * nx + m[1, 1] * ny + m[1, 2] * nz
+    vnz = m[2, 0] * nx + m[2, 1] * ny + m[2, 2] * nz
+    to_u = 2.0 / (resolution * proj[0, 0])  # d(view x per unit z, or view x) / du
+    to_v = -2.0 / (resolution * proj[1, 1])  # rows grow downwards
+    if ltype == DIRECTIONAL:
+        if abs(vnz) < EDGE_ON:
+            return 0.0, 0.0
+        # z_view = (c - n_x x - n_y y) / n_z along rays parallel to the view axis.
+        dz_du, dz_dv = -vnx / vnz * to_u, -vny / vnz * to_v
+        if linear:
+            return -dz_du, -dz_dv
+        return 0.5 * proj[2, 2] * dz_du, 0.5 * proj[2, 2] * dz_dv
+    vqx, vqy, vqz = transform_point(m, qx, qy, qz)
+    c = vnx * vqx + vny * vqy + vnz * vqz
+    if abs(c) < EDGE_ON * (abs(vqx) + abs(vqy) + abs(vqz)):
         return 0.0, 0.0
-    if linear and ltype != DIRECTIONAL:
-        return 1.0 / du - 1.0 / depth, 1.0 / dv - 1.0 / depth
-    return du - depth, dv - depth
+    # The ray t (x / P00, y / P11, -1) meets the plane at 1/t = n . (x / P00, y / P11, -1) / c.
+    dinv_du, dinv_dv = vnx / c * to_u, vny / c * to_v
+    if linear:
+        return dinv_du, dinv_dv
+    # z_ndc = -P22 + P23 / t, window depth = z_ndc / 2 + 1/2.
+    return 0.5 * proj[2, 3] * dinv_du, 0.5 * proj[2, 3] * dinv_dv
 
 
 @njit(cache=True, parallel=True)
@@ -328,11 +350,21 @@ def _comparison_kernel(position, gnormal, mask, depth_map, views, views_inv, pro
                 # N x N texels centred on the receiver's texel: the lecture's PCF.
                 cu = math.floor(u) + 0.5
                 cv = math.floor(v) + 0.5
+                iu, iv = int(cu), int(cv)
                 acc = 0.0
-                for j in range(-half, half + 1):
-                    for i in range(-half, half + 1):
-                        acc += _compare(depth_map, views, views_inv, proj, ltype, resolution, face, cu + i, cv + j,
-                                        qx, qy, qz, nx, ny, nz, d, bias, use_plane, u, v, ddu, ddv)
+                if half <= iu < resolution - half and half <= iv < resolution - half:
+                    # The whole window is on the face: plain loops over rows of texels (the
+                    # same arithmetic as _compare, without its per-tap bounds checks).
+                    for j in range(-half, half + 1):
+                        dv_term = (cv + j - v) * ddv if use_plane else 0.0
+                        for i in range(-half, half + 1):
+                            dt = d + (cu + i - u) * ddu + dv_term if use_plane else d
+                            acc += 1.0 if dt - bias <= depth_map[face, iv + j, iu + i] else 0.0
+                else:
+                    for j in range(-half, half + 1):
+                        for i in range(-half, half + 1):
+                            acc += _compare(depth_map, views, views_inv, proj, ltype, resolution, face, cu + i,
+                                            cv + j, qx, qy, qz, nx, ny, nz, d, bias, use_plane, u, v, ddu, ddv)
                 vis = acc / (size * size)
             elif kernel == 4:
                 # GPU hardware PCF: the four nearest texel centres, bilinearly weighted.
@@ -505,14 +537,20 @@ def second_depth(gb, sm, variant, constant_bias):
 
 
 @njit(cache=True, inline="always")
-def _receiver_linear(z_receiver, ltype, use_plane, du, dv, ddu, ddv):
-    """Linear depth of the receiver (plane) at a tap offset (du, dv) texels from its own position."""
+def _behind(ltype, use_plane, z_receiver, inv_receiver, du, dv, ddu, ddv, stored, bias):
+    """Is the receiver (plane) at a tap offset (du, dv) texels farther than ``stored`` + ``bias``?
+
+    Linear depths, world units. With the receiver plane, 1/z (perspective) or z (orthographic)
+    is affine in the offset; the test z > stored + bias is made as inv_z * (stored + bias) < 1
+    so that no tap divides.
+    """
+    s = np.float64(stored) + bias
     if not use_plane:
-        return z_receiver
+        return z_receiver > s
     if ltype == DIRECTIONAL:
-        return z_receiver + du * ddu + dv * ddv
-    inv = 1.0 / z_receiver + du * ddu + dv * ddv
-    return 1.0 / inv if inv > 0.0 else np.inf
+        return z_receiver + du * ddu + dv * ddv > s
+    inv = inv_receiver + du * ddu + dv * ddv
+    return inv <= 0.0 or inv * s < 1.0
 
 
 @njit(cache=True, parallel=True)
@@ -572,13 +610,14 @@ def _pcss_kernel(position, gnormal, mask, linear_map, views, views_inv, proj, lt
                 if not tok:
                     continue
                 stored = np.float64(linear_map[tap_face, r, c])
-                zr = _receiver_linear(z_receiver, ltype, use_plane, tu - u, tv - v, ddu, ddv)
                 if tap_face != face:
                     zr = receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, tu, tv, tap_face,
                                                qx, qy, qz, nx, ny, nz, use_plane, True)
-                    if zr != zr:
-                        continue
-                if stored < zr - blocker_bias:
+                    blocker = zr == zr and stored < zr - blocker_bias
+                else:
+                    blocker = _behind(ltype, use_plane, z_receiver, 1.0 / z_receiver, tu - u, tv - v, ddu, ddv,
+                                      stored, blocker_bias)
+                if blocker:
                     blocker_sum += stored
                     blocker_count += 1
             if blocker_count == 0:
@@ -601,6 +640,7 @@ def _pcss_kernel(position, gnormal, mask, linear_map, views, views_inv, proj, lt
                 out[row, col] = lit
                 continue
             acc = 0.0
+            inv_receiver = 1.0 / z_receiver
             for k in range(filter_taps.shape[0]):
                 fu_ = filter_taps[k, 0] + su
                 fv_ = filter_taps[k, 1] + sv
@@ -613,6 +653,20 @@ def _pcss_kernel(position, gnormal, mask, linear_map, views, views_inv, proj, lt
                 iv = math.floor(bv)
                 fu = bu - iu
                 fv = bv - iv
+                c0, r0 = int(iu), int(iv)
+                if 0 <= c0 and c0 + 1 < resolution and 0 <= r0 and r0 + 1 < resolution:
+                    # All four texels on the face: fetch them directly.
+                    du0, dv0 = iu + 0.5 - u, iv + 0.5 - v
+                    l00 = 0.0 if _behind(ltype, use_plane, z_receiver, inv_receiver, du0, dv0, ddu, ddv,
+                                         linear_map[face, r0, c0], linear_bias) else 1.0
+                    l10 = 0.0 if _behind(ltype, use_plane, z_receiver, inv_receiver, du0 + 1.0, dv0, ddu, ddv,
+                                         linear_map[face, r0, c0 + 1], linear_bias) else 1.0
+                    l01 = 0.0 if _behind(ltype, use_plane, z_receiver, inv_receiver, du0, dv0 + 1.0, ddu, ddv,
+                                         linear_map[face, r0 + 1, c0], linear_bias) else 1.0
+                    l11 = 0.0 if _behind(ltype, use_plane, z_receiver, inv_receiver, du0 + 1.0, dv0 + 1.0, ddu, ddv,
+                                         linear_map[face, r0 + 1, c0 + 1], linear_bias) else 1.0
+                    acc += (l00 * (1.0 - fu) + l10 * fu) * (1.0 - fv) + (l01 * (1.0 - fu) + l11 * fu) * fv
+                    continue
                 tap = 0.0
                 for corner in range(4):
                     cu = iu + 0.5 + (corner & 1)
@@ -623,15 +677,33 @@ def _pcss_kernel(position, gnormal, mask, linear_map, views, views_inv, proj, lt
                     tap_face, r, c, tok = locate_texel(views, views_inv, proj, ltype, face, resolution, cu, cv)
                     lit = 1.0
                     if tok:
-                        zr = _receiver_linear(z_receiver, ltype, use_plane, cu - u, cv - v, ddu, ddv)
                         if tap_face != face:
                             zr = receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, cu, cv,
                                                        tap_face, qx, qy, qz, nx, ny, nz, use_plane, True)
-                        if zr == zr and zr - linear_bias > np.float64(linear_map[tap_face, r, c]):
+                            if zr == zr and zr - linear_bias > np.float64(linear_map[tap_face, r, c]):
+                                lit = 0.0
+                        elif _behind(ltype, use_plane, z_receiver, inv_receiver, cu - u, cv - v, ddu, ddv,
+                                     linear_map[face, r, c], linear_bias):
                             lit = 0.0
                     tap += wgt * lit
                 acc += tap
             out[row, col] = acc / filter_taps.shape[0]
+
+
+@njit(cache=True, parallel=True)
+def _nearest_depth(linear_map):
+    """The smallest finite linear depth of all faces (+inf if the map is empty)."""
+    faces, n, _ = linear_map.shape
+    row_min = np.full(faces * n, np.inf)
+    for fr in prange(faces * n):
+        f, r = fr // n, fr % n
+        m = np.inf
+        for c in range(n):
+            z = linear_map[f, r, c]
+            if z < m:
+                m = z
+        row_min[fr] = m
+    return row_min.min()
 
 
 def pcss(gb, sm, light_size, blocker_samples, filter_samples, search, search_radius, max_search_radius,
@@ -649,8 +721,8 @@ def pcss(gb, sm, light_size, blocker_samples, filter_samples, search, search_rad
         light_width = 2.0 * math.tan(math.radians(light_size) / 2.0)
     else:
         light_width = float(light_size)
-    finite = np.isfinite(sm.linear_depth)
-    min_blocker_depth = float(sm.linear_depth[finite].min()) if finite.any() else sm.near
+    nearest = _nearest_depth(sm.linear_depth)
+    min_blocker_depth = float(nearest) if np.isfinite(nearest) else sm.near
     if ltype == POINT:
         blocker = vogel_disk(blocker_samples)
         filt = vogel_disk(filter_samples)

@@ -59,6 +59,10 @@ def test_vertices_on_pixel_centres_and_edges_match_naive(tris_2d):
     assert_matches_naive(np.array(tris), np.eye(4), proj, width, height)
 
 
+def signed_area(a, b, c):
+    return (b[0] - a[0]) * (c[1] - a[1]) - (c[0] - a[0]) * (b[1] - a[1])
+
+
 def coverage_count(tris, view, proj, width, height):
     """How many triangles cover each pixel centre (each rasterized alone)."""
     count = np.zeros((height, width), dtype=np.int32)
@@ -86,7 +90,11 @@ def test_tessellated_rectangle_covers_every_pixel_exactly_once(nx, ny, seed):
     for j in range(ny):
         for i in range(nx):
             a, b, c, d = grid[j, i], grid[j, i + 1], grid[j + 1, i + 1], grid[j + 1, i]
-            quads = [(a, b, c), (a, c, d)] if rng.random() < 0.5 else [(a, b, d), (b, c, d)]
+            splits = [[(a, b, c), (a, c, d)], [(a, b, d), (b, c, d)]]
+            # A jittered quad may be non-convex: only a split whose triangles keep the grid's
+            # orientation tiles it without folding over itself.
+            valid = [sp for sp in splits if all(signed_area(*t) > 0 for t in sp)]
+            quads = valid[int(rng.integers(len(valid)))]
             for t in quads:
                 order = list(t) if rng.random() < 0.5 else list(t)[::-1]  # both windings
                 tris.append([[p[0], height - p[1], -0.5] for p in order])
