@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("moderngl")
-pytest.importorskip("matplotlib")
+import moderngl  # noqa: F401  (a peer CI installs: fail, never skip)
+import matplotlib  # noqa: F401  (a peer CI installs: fail, never skip)
 
 from shadowlab import bench  # noqa: E402
 

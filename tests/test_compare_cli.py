@@ -8,8 +8,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-pytest.importorskip("embreex")
-pytest.importorskip("matplotlib")
+import embreex  # noqa: F401  (a peer CI installs: fail, never skip)
+import matplotlib  # noqa: F401  (a peer CI installs: fail, never skip)
 
 from shadowlab import metrics  # noqa: E402
 from shadowlab.buffers import render_gbuffer, render_shadow_map  # noqa: E402

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-llvmpipe = pytest.importorskip("shadowlab.peers.llvmpipe")
+import shadowlab.peers.llvmpipe as llvmpipe
 GLPeer = llvmpipe.GLPeer
 
 # 24-bit fixed-point depth: one LSB in window depth units.
@@ -385,7 +385,7 @@ def _rss_bytes() -> int:
         for line in fh:
             if line.startswith("VmRSS:"):
                 return int(line.split()[1]) * 1024
-    pytest.skip("no /proc/self/status")
+    raise AssertionError("no VmRSS line in /proc/self/status")
 
 
 def test_repeated_renders_do_not_leak(peer):

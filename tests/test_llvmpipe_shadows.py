@@ -14,16 +14,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pytest.importorskip("moderngl")
+import moderngl  # noqa: F401  (a peer CI installs: fail, never skip)
 
 import shadowlab as sl  # noqa: E402
 from shadowlab.demo import demo_scene, demo_scene_dict  # noqa: E402
 
-try:
-    from shadowlab.peers.llvmpipe import GLPeer
-    from shadowlab.peers.llvmpipe_shadows import GLShadowRenderer
-except ImportError as exc:  # pragma: no cover - depends on environment
-    pytest.skip(f"GL peer unavailable: {exc}", allow_module_level=True)
+from shadowlab.peers.llvmpipe import GLPeer  # noqa: E402  (CI installs the peer: fail, never skip)
+from shadowlab.peers.llvmpipe_shadows import GLShadowRenderer  # noqa: E402
 
 # A pixel "differs" when the two visibilities differ by more than this (PCF steps are 1/25).
 DIFF_TOL = 1e-3

@@ -304,7 +304,7 @@ def test_load_png_8_and_16_bit(tmp_path):
 
 
 def test_load_float_tiff(tmp_path):
-    tifffile = pytest.importorskip("tifffile")
+    import tifffile
     a = np.random.default_rng(1).random((5, 7)).astype(np.float32)
     tifffile.imwrite(tmp_path / "a.tif", a)
     b = load_buffer(tmp_path / "a.tif")
@@ -313,7 +313,7 @@ def test_load_float_tiff(tmp_path):
 
 
 def test_load_openexr(tmp_path):
-    OpenEXR = pytest.importorskip("OpenEXR")
+    import OpenEXR
     z = np.random.default_rng(2).random((4, 6)).astype(np.float32)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     with OpenEXR.File(header, {"Z": z}) as f:
@@ -484,7 +484,7 @@ def test_point_light_shadow_map_faces_and_strip(point_world):
 
 
 def test_reference_quality_is_reported(world):
-    pytest.importorskip("embreex")
+    import embreex  # noqa: F401
     r = check_mem(world, ours_vis(world), reference_samples=4)
     ref = r.report["reference"]
     assert ref["samples"] == 4 and ref["theirs"]["mae"] == ref["ours"]["mae"] < 0.1

@@ -14,8 +14,8 @@ import json
 import numpy as np
 import pytest
 
-pytest.importorskip("shadowlab.peers.llvmpipe")
-shadows = pytest.importorskip("shadowlab.peers.llvmpipe_shadows")
+import shadowlab.peers.llvmpipe  # noqa: F401  (a peer CI installs: fail, never skip)
+import shadowlab.peers.llvmpipe_shadows as shadows
 
 from shadowlab.cli import main  # noqa: E402
 from shadowlab.oracle import load_exported_triangles, shift_matrix  # noqa: E402
@@ -28,10 +28,7 @@ HALF_TEXEL = 0.5
 
 @pytest.fixture(scope="module")
 def peer():
-    try:
-        p = GLPeer()
-    except Exception as exc:  # no EGL / llvmpipe on this machine
-        pytest.skip(f"no headless GL context: {exc}")
+    p = GLPeer()  # CI installs Mesa's EGL: a missing context is a failure, not a skip
     gl = shadows.GLShadowRenderer(p)
     yield p, gl
     gl.release()
@@ -84,7 +81,7 @@ def save_png8(path, array):
 
 
 def save_tiff(path, array):
-    tifffile = pytest.importorskip("tifffile")
+    import tifffile
     tifffile.imwrite(path, np.asarray(array, dtype=np.float32))
 
 

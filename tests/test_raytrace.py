@@ -7,8 +7,8 @@ import sys
 import numpy as np
 import pytest
 
-pytest.importorskip("embreex")
-trimesh = pytest.importorskip("trimesh")
+import embreex  # noqa: F401  (a peer CI installs: fail, never skip)
+import trimesh
 
 from shadowlab.raytrace import RayCaster  # noqa: E402
 

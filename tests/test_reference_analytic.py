@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-pytest.importorskip("embreex")
+import embreex  # noqa: F401  (a peer CI installs: fail, never skip)
 
 from shadowlab.raytrace import RayCaster  # noqa: E402
 from shadowlab.reference import (RAY_OFFSET_REL, reference_visibility,  # noqa: E402

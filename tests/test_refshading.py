@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-pytest.importorskip("embreex")
+import embreex  # noqa: F401  (a peer CI installs: fail, never skip)
 
 from shadowlab.reference import reference_visibility  # noqa: E402
 from shadowlab.refshading import approximation_summary, reference_shading  # noqa: E402
