@@ -208,6 +208,9 @@ def _setup_kernel(triangles, clip_from_world, width, height, gx, gy, counts, off
         fxs = np.empty(MAX_CLIP_VERTS)
         fys = np.empty(MAX_CLIP_VERTS)
         for t in range(chunk * SETUP_CHUNK, min((chunk + 1) * SETUP_CHUNK, n_tris)):
+            if count_only and _trivially_inside(triangles[t], clip_from_world, gx, gy):
+                counts[t] = 1  # reserve one slot; the write pass marks it dead if it covers nothing
+                continue
             n = _clip_triangle(triangles[t], clip_from_world, gx, gy, poly, scratch)
             if n < 3:
                 continue
@@ -215,14 +218,28 @@ def _setup_kernel(triangles, clip_from_world, width, height, gx, gy, counts, off
             if count_only:
                 counts[t] = _emit_fan(xs, ys, zs, fxs, fys, n, t, width, height, sub_x, sub_y, sub_z, sub_fx, sub_fy,
                                       sub_tri, 0)
-            else:
-                _emit_fan(xs, ys, zs, fxs, fys, n, t, width, height, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri,
-                          offsets[t])
+            elif _emit_fan(xs, ys, zs, fxs, fys, n, t, width, height, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri,
+                           offsets[t]) < counts[t]:
+                sub_tri[offsets[t]] = -1  # the reserved slot of an unclipped triangle stays empty
+
+
+@njit(cache=True, inline="always")
+def _trivially_inside(tri, m, gx, gy):
+    """True when all three vertices are inside every clipping plane (no clipping needed)."""
+    for i in range(3):
+        x = m[0, 0] * tri[i, 0] + m[0, 1] * tri[i, 1] + m[0, 2] * tri[i, 2] + m[0, 3]
+        y = m[1, 0] * tri[i, 0] + m[1, 1] * tri[i, 1] + m[1, 2] * tri[i, 2] + m[1, 3]
+        z = m[2, 0] * tri[i, 0] + m[2, 1] * tri[i, 1] + m[2, 2] * tri[i, 2] + m[2, 3]
+        w = m[3, 0] * tri[i, 0] + m[3, 1] * tri[i, 1] + m[3, 2] * tri[i, 2] + m[3, 3]
+        if z + w < 0.0 or w - z < 0.0 or x + gx * w < 0.0 or gx * w - x < 0.0 or y + gy * w < 0.0 or gy * w - y < 0.0:
+            return False
+    return True
 
 
 @njit(cache=True)
-def _bin_kernel(sub_y, height, band_rows):
-    """Assign sub-triangles to the row bands their rows overlap, preserving input order."""
+def _bin_kernel(sub_y, sub_tri, height, band_rows):
+    """Assign sub-triangles to the row bands their rows overlap, preserving input order
+    (slots whose ``sub_tri`` is -1 are empty)."""
     n_bands = (height + band_rows - 1) // band_rows
     n = sub_y.shape[0]
     first = np.empty(n, dtype=np.int64)
@@ -234,7 +251,7 @@ def _bin_kernel(sub_y, height, band_rows):
         # Rows whose centres (r + 0.5) lie in [ymin, ymax].
         r0 = max((ymin - HALF_PIXEL + SUBPIXEL - 1) // SUBPIXEL, 0)
         r1 = min((ymax - HALF_PIXEL) // SUBPIXEL, height - 1)
-        if r1 < r0:
+        if r1 < r0 or sub_tri[s] < 0:
             first[s], last[s] = 1, 0
             continue
         first[s], last[s] = r0 // band_rows, r1 // band_rows
@@ -432,7 +449,7 @@ def rasterize(triangles: np.ndarray, view_from_world: np.ndarray, clip_from_view
     if n_sub:
         _setup_kernel(tris, m, width, height, gx, gy, counts, offsets, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri,
                       False)
-    band_start, items = _bin_kernel(sub_y, height, BAND_ROWS)
+    band_start, items = _bin_kernel(sub_y, sub_tri, height, BAND_ROWS)
 
     # Cleared by the kernel (1.0, 1.0, +inf, -1), band by band.
     depth = np.empty((height, width), dtype=np.float32)
