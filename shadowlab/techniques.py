@@ -745,20 +745,29 @@ def pcss(gb, sm, light_size, blocker_samples, filter_samples, search, search_rad
 
 @njit(cache=True, parallel=True)
 def _blur_axis(src, dst, weights, axis):
-    """Separable 1D filter of every face along ``axis`` (2 = columns, 1 = rows), edge-clamped."""
+    """Separable 1D filter of every face along ``axis`` (2 = columns, 1 = rows), edge-clamped.
+
+    Both passes walk memory contiguously: along a row for axis 2; for axis 1, whole source
+    rows are weighted into each destination row.
+    """
     faces, n, _ = src.shape
     half = weights.shape[0] // 2
-    for f in range(faces):
-        for i in prange(n):
+    for fi in prange(faces * n):
+        f, i = fi // n, fi % n
+        if axis == 2:
             for j in range(n):
                 acc = 0.0
                 for k in range(weights.shape[0]):
-                    o = min(max(j + k - half, 0), n - 1)
-                    acc += weights[k] * (src[f, i, o] if axis == 2 else src[f, o, i])
-                if axis == 2:
-                    dst[f, i, j] = acc
-                else:
-                    dst[f, j, i] = acc
+                    acc += weights[k] * src[f, i, min(max(j + k - half, 0), n - 1)]
+                dst[f, i, j] = acc
+        else:
+            for j in range(n):
+                dst[f, i, j] = 0.0
+            for k in range(weights.shape[0]):
+                o = min(max(i + k - half, 0), n - 1)
+                w = weights[k]
+                for j in range(n):
+                    dst[f, i, j] += w * src[f, o, j]
 
 
 def prefilter(maps: np.ndarray, width: int, shape: str) -> np.ndarray:
@@ -782,9 +791,26 @@ def normalized_depth(sm) -> np.ndarray:
     return np.where(np.isfinite(z), np.clip(z, 0.0, 1.0), 1.0)
 
 
+@njit(cache=True, inline="always")
+def _bilinear_fast(maps, views, views_inv, proj, ltype, resolution, face, u, v, channel):
+    """``_bilinear`` with the common case (all four texels on the face) inlined."""
+    bu = u - 0.5
+    bv = v - 0.5
+    iu = math.floor(bu)
+    iv = math.floor(bv)
+    c0, r0 = int(iu), int(iv)
+    if 0 <= c0 and c0 + 1 < resolution and 0 <= r0 and r0 + 1 < resolution:
+        fu = bu - iu
+        fv = bv - iv
+        return ((maps[channel, face, r0, c0] * (1.0 - fu) + maps[channel, face, r0, c0 + 1] * fu) * (1.0 - fv)
+                + (maps[channel, face, r0 + 1, c0] * (1.0 - fu) + maps[channel, face, r0 + 1, c0 + 1] * fu) * fv)
+    return _bilinear(maps, views, views_inv, proj, ltype, resolution, face, u, v, channel)
+
+
 @njit(cache=True)
 def _bilinear(maps, views, views_inv, proj, ltype, resolution, face, u, v, channel):
-    """Bilinear fetch of channel ``channel`` of (C, F, R, R) maps; NaN if no texel is on the map."""
+    """Bilinear fetch of channel ``channel`` of (C, F, R, R) maps (edge-clamped off a
+    spot/directional map, continued on the neighbouring face of a cube map)."""
     bu = u - 0.5
     bv = v - 0.5
     iu = math.floor(bu)
@@ -823,8 +849,8 @@ def _filterable_kernel(position, gnormal, mask, maps, views, views_inv, proj, lt
                 continue
             t = min(max((lin - near) / (far - near), 0.0), 1.0)
             if method == 0:
-                mean = _bilinear(maps, views, views_inv, proj, ltype, resolution, face, u, v, 0)
-                second = _bilinear(maps, views, views_inv, proj, ltype, resolution, face, u, v, 1)
+                mean = _bilinear_fast(maps, views, views_inv, proj, ltype, resolution, face, u, v, 0)
+                second = _bilinear_fast(maps, views, views_inv, proj, ltype, resolution, face, u, v, 1)
                 if t <= mean:
                     vis = 1.0
                 else:
@@ -834,7 +860,7 @@ def _filterable_kernel(position, gnormal, mask, maps, views, views_inv, proj, lt
                     vis = min(max((p - bleed) / (1.0 - bleed), 0.0), 1.0)
             else:
                 # The map stores exp(c * (z_occ - 1)); vis = exp(c (z_occ - t)) clamped to 1.
-                e = _bilinear(maps, views, views_inv, proj, ltype, resolution, face, u, v, 0)
+                e = _bilinear_fast(maps, views, views_inv, proj, ltype, resolution, face, u, v, 0)
                 vis = min(e * math.exp(exponent * (1.0 - t)), 1.0)
             out[row, col] = vis
 
