@@ -268,6 +268,11 @@ def _number(obj, key, where, default=None, lo=None, hi=None, lo_open=False, hi_o
     if key not in obj:
         if default is None:
             where.fail(f"missing required key '{key}'")
+        # A default must still satisfy bounds that depend on other keys (far > near).
+        if (lo is not None and (default < lo or (lo_open and default == lo))) or \
+                (hi is not None and (default > hi or (hi_open and default == hi))):
+            bound = f"> {lo}" if lo is not None and (default < lo or default == lo) else f"< {hi}"
+            where.fail(f"'{key}' is not given and its default {default!r} is not {bound}: set '{key}'")
         return default
     value = obj[key]
     if isinstance(value, bool) or not isinstance(value, (int, float)):

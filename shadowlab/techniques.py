@@ -23,6 +23,12 @@ from .lightspace import (DIRECTIONAL, POINT, face_of_point, transform_point, in_
                          locate_texel, project_in_face, receiver_depth_at_tap, resolve_texel)
 
 
+# Upper bounds of the integer parameters: beyond them a render would take hours or an
+# integer would not fit the kernels' int64/uint32 arithmetic.
+MAX_TAPS = 4096
+MAX_KERNEL_SIDE = 255
+MAX_SEED = 2**31 - 1
+
 # A receiver plane whose normal is this close to perpendicular to the light rays (cosine) is
 # edge-on: its depth gradient is unbounded and the receiver-plane bias is not applied.
 EDGE_ON = 1e-9
@@ -60,9 +66,9 @@ BIAS_PARAMS = {
                            "texels' world size at the receiver", lo=0.0),
 }
 PATTERN_PARAMS = {
-    "samples": Param(16, "taps", "number of taps of a 'poisson' or 'vogel' kernel", lo=1, integer=True),
+    "samples": Param(16, "taps", "number of taps of a 'poisson' or 'vogel' kernel", lo=1, hi=MAX_TAPS, integer=True),
     "rotate": Param(True, "-", "rotate the tap pattern per pixel by a hash of the pixel (deterministic)", boolean=True),
-    "seed": Param(0, "-", "seed of the per-pixel rotation hash", lo=0, integer=True),
+    "seed": Param(0, "-", "seed of the per-pixel rotation hash", lo=0, hi=MAX_SEED, integer=True),
 }
 
 TECHNIQUE_PARAMS = {
@@ -78,7 +84,7 @@ TECHNIQUE_PARAMS = {
     "pcf": dict(BIAS_PARAMS, **{
         "kernel": Param("box", "-", "'box' (N x N texels), 'poisson', 'vogel' (disk taps) or 'bilinear' "
                         "(2 x 2 weighted, as GPU hardware PCF)", choices=("box", "poisson", "vogel", "bilinear")),
-        "size": Param(3, "texels", "side N of the box kernel (odd)", lo=1, integer=True, odd=True),
+        "size": Param(3, "texels", "side N of the box kernel (odd)", lo=1, hi=MAX_KERNEL_SIDE, integer=True, odd=True),
         "radius": Param(1.5, "texels", "radius of a 'poisson' or 'vogel' kernel", lo=0.0),
         "receiver_plane": Param(True, "-", "compare each tap with the receiver's tangent plane "
                                 "(receiver-plane depth bias), so wide kernels do not shadow sloped receivers",
@@ -89,8 +95,8 @@ TECHNIQUE_PARAMS = {
     "pcss": {
         "light_size": Param(None, "world / degrees", "area light width (spot, world units), diameter "
                             "(point) or angular width in degrees (directional); default: the scene's", lo=0.0),
-        "blocker_samples": Param(16, "taps", "blocker-search taps", lo=1, integer=True),
-        "filter_samples": Param(16, "taps", "filtering taps", lo=1, integer=True),
+        "blocker_samples": Param(16, "taps", "blocker-search taps", lo=1, hi=MAX_TAPS, integer=True),
+        "filter_samples": Param(16, "taps", "filtering taps", lo=1, hi=MAX_TAPS, integer=True),
         "search": Param("similar_triangles", "-", "blocker-search region: 'similar_triangles' from the "
                         "light size and receiver depth, or 'fixed' (search_radius)",
                         choices=("similar_triangles", "fixed")),
@@ -105,14 +111,16 @@ TECHNIQUE_PARAMS = {
         "seed": PATTERN_PARAMS["seed"],
     },
     "vsm": {
-        "blur": Param(5, "texels", "width of the separable prefilter (odd; 1 = none)", lo=1, integer=True, odd=True),
+        "blur": Param(5, "texels", "width of the separable prefilter (odd; 1 = none)", lo=1, hi=MAX_KERNEL_SIDE,
+                      integer=True, odd=True),
         "filter": Param("box", "-", "prefilter shape", choices=("box", "gaussian")),
         "min_variance": Param(1e-6, "normalised depth^2", "variance floor against numerical acne", lo=0.0),
         "light_bleed_reduction": Param(0.2, "-", "cut the Chebyshev tail: p' = clamp((p - a)/(1 - a))",
                                        lo=0.0, hi=0.999),
     },
     "esm": {
-        "blur": Param(5, "texels", "width of the separable prefilter (odd; 1 = none)", lo=1, integer=True, odd=True),
+        "blur": Param(5, "texels", "width of the separable prefilter (odd; 1 = none)", lo=1, hi=MAX_KERNEL_SIDE,
+                      integer=True, odd=True),
         "filter": Param("box", "-", "prefilter shape", choices=("box", "gaussian")),
         "exponent": Param(80.0, "1 / normalised depth", "ESM sharpness c in exp(-c (d - z))", lo=0.0, lo_open=True,
                           hi=200.0),
@@ -265,7 +273,7 @@ def _compare_off_face(depth_map, views, views_inv, proj, ltype, resolution, face
                               qx, qy, qz, nx, ny, nz, use_plane, False)
     if d != d:  # NaN: not comparable in that face
         return 1.0
-    return 1.0 if d - bias <= depth_map[tap_face, row, col] else 0.0
+    return 1.0 if min(d, 1.0) - bias <= depth_map[tap_face, row, col] else 0.0
 
 
 @njit(cache=True, inline="always")
@@ -274,10 +282,16 @@ def _compare(depth_map, views, views_inv, proj, ltype, resolution, face, u, v, q
     """1.0 if the receiver is lit at map position (u, v), judged by the texel there.
 
     With ``use_plane`` the receiver's depth at the tap follows its tangent plane: window depth
-    is affine in (u, v) across a plane, with gradient (ddu, ddv) per texel from (u0, v0).
+    is affine in (u, v) across a plane, with gradient (ddu, ddv) per texel from (u0, v0); it is
+    taken at the centre of the tap's texel, where the stored depth was sampled.
     """
     if 0.0 <= u < resolution and 0.0 <= v < resolution:
-        d = receiver_depth + (u - u0) * ddu + (v - v0) * ddv if use_plane else receiver_depth
+        # The tangent plane extrapolated past the far plane must not be shadowed by empty
+        # texels (depth 1.0): the receiver's depth at a tap is at most 1.
+        # The plane is evaluated where the texel was sampled (its centre), so a tap anywhere
+        # inside a texel compares like with like.
+        d = min(receiver_depth + (math.floor(u) + 0.5 - u0) * ddu + (math.floor(v) + 0.5 - v0) * ddv, 1.0) \
+            if use_plane else receiver_depth
         return 1.0 if d - bias <= depth_map[face, int(v), int(u)] else 0.0
     return _compare_off_face(depth_map, views, views_inv, proj, ltype, resolution, face, u, v, qx, qy, qz,
                              nx, ny, nz, bias, use_plane)
@@ -358,7 +372,7 @@ def _comparison_kernel(position, gnormal, mask, depth_map, views, views_inv, pro
                     for j in range(-half, half + 1):
                         dv_term = (cv + j - v) * ddv if use_plane else 0.0
                         for i in range(-half, half + 1):
-                            dt = d + (cu + i - u) * ddu + dv_term if use_plane else d
+                            dt = min(d + (cu + i - u) * ddu + dv_term, 1.0) if use_plane else d
                             acc += 1.0 if dt - bias <= depth_map[face, iv + j, iu + i] else 0.0
                 else:
                     for j in range(-half, half + 1):
@@ -544,13 +558,15 @@ def _behind(ltype, use_plane, z_receiver, inv_receiver, du, dv, ddu, ddv, stored
     is affine in the offset; the test z > stored + bias is made as inv_z * (stored + bias) < 1
     so that no tap divides.
     """
-    s = np.float64(stored) + bias
+    s = np.float64(stored) + bias  # +inf for an empty texel: never in front of the receiver
     if not use_plane:
         return z_receiver > s
     if ltype == DIRECTIONAL:
         return z_receiver + du * ddu + dv * ddv > s
     inv = inv_receiver + du * ddu + dv * ddv
-    return inv <= 0.0 or inv * s < 1.0
+    if inv <= 0.0:
+        return s < np.inf  # the tap's ray misses the plane: the receiver is "at infinity"
+    return inv * s < 1.0
 
 
 @njit(cache=True, parallel=True)
@@ -615,8 +631,8 @@ def _pcss_kernel(position, gnormal, mask, linear_map, views, views_inv, proj, lt
                                                qx, qy, qz, nx, ny, nz, use_plane, True)
                     blocker = zr == zr and stored < zr - blocker_bias
                 else:
-                    blocker = _behind(ltype, use_plane, z_receiver, 1.0 / z_receiver, tu - u, tv - v, ddu, ddv,
-                                      stored, blocker_bias)
+                    blocker = _behind(ltype, use_plane, z_receiver, 1.0 / z_receiver, c + 0.5 - u, r + 0.5 - v,
+                                      ddu, ddv, stored, blocker_bias)
                 if blocker:
                     blocker_sum += stored
                     blocker_count += 1

@@ -49,6 +49,8 @@ SCENE_CASES = [
     ("near zero", ("camera", "near"), 0, SceneError, ["camera.near", "> 0"]),
     ("near negative", ("camera", "near"), -1, SceneError, ["camera.near", "> 0"]),
     ("far below near", ("camera", "far"), 0.05, SceneError, ["camera.far", "> 0.1"]),
+    ("near beyond default far", ("camera", "near"), 150, SceneError, ["camera", "'far' is not given", "default 100.0"]),
+    ("light near beyond default far", ("light", "near"), 60, SceneError, ["light", "'far' is not given"]),
     ("fov zero", ("camera", "fov_y_deg"), 0, SceneError, ["camera.fov_y_deg", "> 0"]),
     ("fov 180", ("camera", "fov_y_deg"), 180, SceneError, ["camera.fov_y_deg", "< 180"]),
     ("width zero", ("camera", "width"), 0, SceneError, ["camera.width", ">= 1"]),
@@ -196,6 +198,8 @@ TECHNIQUE_CASES = [
     ("vsm bleed 1", "vsm", {"light_bleed_reduction": 1.0}, ["light_bleed_reduction", "<= 0.999"]),
     ("esm zero exponent", "esm", {"exponent": 0}, ["esm.exponent", "> 0"]),
     ("hard takes none", "hard", {"constant_bias": 0.1}, ["technique 'hard' has no parameter", "none"]),
+    ("huge seed", "pcf", {"kernel": "vogel", "seed": 2**64}, ["pcf.seed", "<= 2147483647"]),
+    ("absurd sample count", "pcss", {"filter_samples": 1e20}, ["pcss.filter_samples", "<= 4096"]),
 ]
 
 

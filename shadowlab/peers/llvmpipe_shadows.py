@@ -267,7 +267,8 @@ float slope_bias_of(float cos_theta) {
 float compare_at(float u, float v, float d, float b, float u0, float v0, vec2 g) {
     if (!on_map(u, v)) return 1.0;
 #if USE_PLANE
-    d = d + (u - u0) * g.x + (v - v0) * g.y;
+    // At the tap's texel centre, where the depth was sampled; empty texels (1.0) never shadow.
+    d = min(d + (floor(u) + 0.5 - u0) * g.x + (floor(v) + 0.5 - v0) * g.y, 1.0);
 #endif
     return (d - b <= texelFetch(depth_map, map_texel(u, v), 0).r) ? 1.0 : 0.0;
 }
@@ -373,7 +374,7 @@ float visibility(vec3 p, vec3 n, int row, int col) {
         float tu = u + search * gu, tv = v + search * gv;
         if (!on_map(tu, tv)) continue;
         float stored = texelFetch(linear_map, map_texel(tu, tv), 0).r;
-        float zr = receiver_linear(z_receiver, g, tu - u, tv - v);
+        float zr = receiver_linear(z_receiver, g, floor(tu) + 0.5 - u, floor(tv) + 0.5 - v);
         if (stored < zr - blocker_bias) { blocker_sum += stored; blocker_count += 1; }
     }
     if (blocker_count == 0) return 1.0;
