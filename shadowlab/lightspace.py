@@ -12,7 +12,6 @@ becomes a direction, which selects the face it falls in), so filters cross cube 
 """
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from numba import njit
@@ -177,15 +176,3 @@ def light_arrays(sm):
     views_inv = np.ascontiguousarray(np.linalg.inv(views))
     proj = np.ascontiguousarray(sm.light_proj, dtype=np.float64)
     return views, views_inv, proj, LIGHT_TYPE_CODES[sm.light_type], np.asarray(sm.position, dtype=np.float64)
-
-
-def texel_world_size_factor(sm) -> float:
-    """World size of one texel: per unit of linear depth (perspective) or absolute (ortho)."""
-    return 2.0 / (sm.light_proj[0, 0] * sm.resolution)
-
-
-def tan_half_fov(proj) -> float:
-    return 1.0 / proj[1, 1]
-
-
-__all__ = ["SPOT", "DIRECTIONAL", "POINT", "math"]

@@ -42,9 +42,8 @@ GUARD_BAND_PX = 1 << 21
 MAX_RASTER_SIDE = 1 << 16
 # Rows per parallel work item: small enough to balance 2 cores, large enough to amortise.
 BAND_ROWS = 16
-# Maximum vertices of a triangle clipped by 6 planes (3 + 6) and sub-triangles of its fan.
+# Maximum vertices of a triangle clipped by 6 planes (3 + 6).
 MAX_CLIP_VERTS = 9
-MAX_SUBTRIS = MAX_CLIP_VERTS - 2
 
 
 @dataclass

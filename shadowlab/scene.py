@@ -499,29 +499,17 @@ def build_mesh(vertices, faces, world_from_object, albedo, smooth, name, where) 
     welded = trimesh.Trimesh(world, kept, process=True)
     normals = np.asarray(welded.vertex_normals, dtype=np.float64)
     # Map each original vertex to its welded normal through the nearest welded vertex.
-    remap = _weld_map(world, np.asarray(welded.vertices))
-    vertex_normals = normals[remap] if remap is not None else _vertex_normals(world, kept)
+    vertex_normals = normals[_weld_map(world, np.asarray(welded.vertices))]
     return Mesh(vertices=world, faces=kept, normals=vertex_normals, albedo=albedo, smooth=smooth, name=name,
                 watertight=bool(welded.is_watertight), degenerate_skipped=int(degenerate.sum()))
 
 
 def _weld_map(original, welded):
     """Index of the welded vertex equal (to trimesh's merge tolerance) to each original vertex."""
-    try:
-        from scipy.spatial import cKDTree
-    except ImportError:  # pragma: no cover - scipy ships with trimesh's usual installs
-        return None
+    from scipy.spatial import cKDTree
+
     _, index = cKDTree(welded).query(original)
     return index
-
-
-def _vertex_normals(vertices, faces):
-    n = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
-    normals = np.zeros_like(vertices)
-    for k in range(3):
-        np.add.at(normals, faces[:, k], n)
-    length = np.linalg.norm(normals, axis=1, keepdims=True)
-    return normals / np.where(length > 0, length, 1.0)
 
 
 def parse_albedo(obj, where):

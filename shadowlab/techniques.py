@@ -473,7 +473,7 @@ def _comparison(gb, sm, kernel, size=1, taps=None, rotate=False, seed=0, constan
     out = np.empty(gb.mask.shape, dtype=np.float32)
     taps = np.zeros((1, 2)) if taps is None else np.ascontiguousarray(taps, dtype=np.float64)
     _comparison_kernel(gb.position, gb.geometric_normal, gb.mask, sm.depth, views, views_inv, proj, ltype,
-                       light_pos, 2.0 / (proj[0, 0] * sm.resolution), KERNEL_CODES[kernel], int(size), taps,
+                       light_pos, sm.texel_world_size, KERNEL_CODES[kernel], int(size), taps,
                        bool(rotate), int(seed), float(constant_bias), float(slope_bias), slope_mode == "tan",
                        float(max_bias), float(normal_offset), bool(receiver_plane), out)
     return out
@@ -747,7 +747,7 @@ def pcss(gb, sm, light_size, blocker_samples, filter_samples, search, search_rad
         filt = grid_taps(filter_samples)
     out = np.empty(gb.mask.shape, dtype=np.float32)
     _pcss_kernel(gb.position, gb.geometric_normal, gb.mask, sm.linear_depth, views, views_inv, proj, ltype,
-                 light_pos, 2.0 / (proj[0, 0] * sm.resolution), float(sm.near), light_width, ltype == POINT,
+                 light_pos, sm.texel_world_size, float(sm.near), light_width, ltype == POINT,
                  search == "fixed", float(search_radius),
                  float(max_search_radius), float(max_filter_radius), min_blocker_depth, blocker, filt,
                  float(blocker_bias), float(linear_bias), bool(receiver_plane), float(normal_offset), bool(rotate),

@@ -657,11 +657,7 @@ class GLShadowRenderer:
                     tex.release()
             raise
         finally:
-            peer._default_fbo.use()
-            for obj in reversed(transients):
-                obj.release()
-            if owned:
-                geom.release()
+            self._release_transients(transients, geom, owned)
         if timings is not None:
             timings["light_s"] = seconds
         return GLShadowMap(depth_tex, linear_tex, None, res, view, proj, kind)
@@ -893,11 +889,7 @@ class GLShadowRenderer:
             vis = peer._read(vis_tex, np.float32, 1, w, h)
             peer._check_gl_errors(f"visibility_pass({technique}, {mode})")
         finally:
-            peer._default_fbo.use()
-            for obj in reversed(transients):
-                obj.release()
-            if owned:
-                geom.release()
+            self._release_transients(transients, geom, owned)
         if timings is not None:
             timings.update(seconds)
         return vis
@@ -938,6 +930,15 @@ class GLShadowRenderer:
         if timings is not None:
             timings["total_s"] = time.perf_counter() - t0
         return vis
+
+    def _release_transients(self, transients, geom, owned) -> None:
+        """After a pass: rebind the default framebuffer (releasing a bound one breaks the next
+        pass), free the pass's GL objects in reverse order, and owned geometry."""
+        self.peer._default_fbo.use()
+        for obj in reversed(transients):
+            obj.release()
+        if owned:
+            geom.release()
 
     def release(self) -> None:
         """Release the compiled programs (the peer's context stays)."""
