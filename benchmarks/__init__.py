@@ -1,4 +1,4 @@
 """Benchmarks of shadowlab against Mesa llvmpipe: ``python -m benchmarks`` (see README.md).
 
-The harness lives in :mod:`shadowlab.bench` so that ``shadowlab bench`` runs the same code.
+The harness lives in :mod:`shadowlab.peers.bench` so that ``shadowlab bench`` runs the same code.
 """

@@ -1,6 +1,6 @@
 """``python -m benchmarks [--out DIR] [--quick] ...``: the shadowlab vs llvmpipe benchmark."""
 import sys
 
-from shadowlab.bench import main
+from shadowlab.peers.bench import main
 
 sys.exit(main())

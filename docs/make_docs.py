@@ -4,7 +4,7 @@
     python docs/make_docs.py --check    # exit 1 if a table is out of date (tests/test_docs.py)
     python docs/make_docs.py --figures  # render docs/figures/<technique>.png (not committed)
 
-The tables come from ``shadowlab.techniques.TECHNIQUE_PARAMS``, the one list of parameters,
+The tables come from ``shadowlab.core.techniques.TECHNIQUE_PARAMS``, the one list of parameters,
 defaults, units and ranges.
 """
 from __future__ import annotations
@@ -19,7 +19,7 @@ BLOCK = re.compile(r"(<!-- params:begin (\w+) -->\n)(.*?)(<!-- params:end -->)",
 
 
 def param_table(name: str) -> str:
-    from shadowlab.techniques import TECHNIQUE_PARAMS
+    from shadowlab.core.techniques import TECHNIQUE_PARAMS
 
     spec = TECHNIQUE_PARAMS[name]
     if not spec:
@@ -51,7 +51,7 @@ def render_figures(out: Path) -> None:
     import imageio.v3 as iio
     import shadowlab as sl
     from shadowlab.demo import demo_scene
-    from shadowlab.shading import to_srgb8
+    from shadowlab.core.shading import to_srgb8
 
     out.mkdir(parents=True, exist_ok=True)
     scene = demo_scene(width=960, height=540)

@@ -7,7 +7,7 @@ Usage::
     python docs/make_lecture_figures.py /tmp/fig --quick      # smaller images, for a smoke test
 
 Every experiment renders with shadowlab and measures against the ray-traced reference
-(shadowlab.reference, shadowlab.metrics); the numbers quoted in docs/lecture.md are the
+(shadowlab.measure.reference, shadowlab.measure.metrics); the numbers quoted in docs/lecture.md are the
 ones this script prints and writes to ``numbers.json`` in the output folder. The scenes are
 examples/demo.json (a box, a pillar and a floating sphere on a floor under a 0.6-wide spot
 light), variants of it built below, and synthetic probe lines for the closed-form PCSS test.
@@ -26,15 +26,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from shadowlab import metrics  # noqa: E402
-from shadowlab.buffers import GBuffer, render_gbuffer, render_shadow_map  # noqa: E402
-from shadowlab.outputs import atomic_write_bytes, prepare_out_dir, save_json  # noqa: E402
-from shadowlab.raytrace import RayCaster  # noqa: E402
-from shadowlab.reference import reference_visibility  # noqa: E402
-from shadowlab.refshading import approximation_summary, reference_shading  # noqa: E402
-from shadowlab.scene import scene_from_dict  # noqa: E402
-from shadowlab.shading import shade, to_srgb8  # noqa: E402
-from shadowlab.techniques import visibility  # noqa: E402
+from shadowlab.measure import metrics  # noqa: E402
+from shadowlab.core.buffers import GBuffer, render_gbuffer, render_shadow_map  # noqa: E402
+from shadowlab.core.files import atomic_write_bytes, prepare_out_dir, save_json  # noqa: E402
+from shadowlab.measure.raytrace import RayCaster  # noqa: E402
+from shadowlab.measure.reference import reference_visibility  # noqa: E402
+from shadowlab.measure.refshading import approximation_summary, reference_shading  # noqa: E402
+from shadowlab.core.scene import scene_from_dict  # noqa: E402
+from shadowlab.core.shading import shade, to_srgb8  # noqa: E402
+from shadowlab.core.techniques import visibility  # noqa: E402
 
 # Image size, shadow-map resolution and soft-reference samples of the experiments.
 FULL = dict(width=640, height=360, resolution=1024, samples=256)

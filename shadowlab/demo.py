@@ -1,7 +1,7 @@
 """The built-in demo scene: a floor, a box and a sphere under a spot light (no files needed)."""
 from __future__ import annotations
 
-from .scene import Scene, scene_from_dict
+from .core.scene import Scene, scene_from_dict
 
 
 def demo_scene_dict(width: int = 1280, height: int = 720, resolution: int = 2048) -> dict:

@@ -12,24 +12,17 @@ import warnings
 
 import numpy as np
 
-from . import __version__
-from .buffers import render_gbuffer, render_shadow_map
-from .outputs import prepare_out_dir, save_json, save_npy, save_npz, save_png
-from .scene import Scene, describe_camera, describe_light
-from .shading import depth_to_gray8, shade, to_srgb8
-from .techniques import check_params, visibility
-
-
-def technique_params(scene: Scene, technique: str, overrides: dict) -> dict:
-    """The scene file's parameters for ``technique`` updated by ``overrides``, checked, with defaults."""
-    params = dict(scene.params.get(technique, {}))
-    params.update(overrides)
-    return check_params(technique, params)
+from .vocab.constants import __version__
+from .core.buffers import render_gbuffer, render_shadow_map
+from .core.files import prepare_out_dir, save_json, save_npy, save_npz, save_png
+from .core.scene import Scene, describe_camera, describe_light
+from .core.shading import depth_to_gray8, shade, to_srgb8
+from .core.techniques import visibility
 
 
 def render(scene: Scene, technique: str = "hard", overrides: dict | None = None):
     """Run both passes and the technique; returns (sm, gb, vis, image, info dict)."""
-    params = technique_params(scene, technique, overrides or {})
+    params = scene.technique_params(technique, overrides)
     timings = {}
     t0 = time.perf_counter()
     sm = render_shadow_map(scene)
@@ -105,4 +98,4 @@ def write_render(out_dir, scene: Scene, sm, gb, vis, image, info, pictures: bool
     return written
 
 
-__all__ = ["render", "write_render", "technique_params", "meta_for"]
+__all__ = ["render", "write_render", "meta_for"]

@@ -7,6 +7,10 @@ from __future__ import annotations
 
 import time
 import warnings
+from .core.buffers import render_gbuffer, render_shadow_map
+from .core.scene import scene_from_dict
+from .core.shading import shade
+from .core.techniques import TECHNIQUE_PARAMS, visibility
 
 LIGHTS = (
     {"type": "spot", "position": [1.0, 3.0, 1.0], "target": [0.0, 0.0, 0.0], "resolution": 16, "size": 0.2},
@@ -18,10 +22,6 @@ LIGHTS = (
 
 def warmup() -> float:
     """Run every kernel once on tiny inputs; returns the seconds it took."""
-    from .buffers import render_gbuffer, render_shadow_map
-    from .scene import scene_from_dict
-    from .shading import shade
-    from .techniques import TECHNIQUE_PARAMS, visibility
 
     start = time.perf_counter()
     for light in LIGHTS:

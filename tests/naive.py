@@ -39,7 +39,7 @@ def _clip(poly, plane):
 
 
 def naive_rasterize(triangles, view, proj, width, height):
-    """(depth, second_depth, triangle_id) by brute force; same conventions as shadowlab.raster."""
+    """(depth, second_depth, triangle_id) by brute force; same conventions as shadowlab.core.raster."""
     m = (np.asarray(proj, dtype=np.float64) @ np.asarray(view, dtype=np.float64)).tolist()
     gx = GUARD / (0.5 * width)
     gy = GUARD / (0.5 * height)

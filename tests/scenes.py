@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 import shadowlab as sl
-from shadowlab.buffers import GBuffer, ShadowMap
+from shadowlab.core.buffers import GBuffer, ShadowMap
 
 
 def grazing_scene(elevation_deg=15.0, resolution=1024, width=160, height=120, box=True):

@@ -11,7 +11,7 @@ import pytest
 
 import shadowlab as sl
 from shadowlab import cli
-from shadowlab.errors import MeshError, ParameterError, ResourceError, SceneError, ShadowlabError
+from shadowlab.vocab.errors import MeshError, ParameterError, ResourceError, SceneError, ShadowlabError
 
 BASE = {
     "camera": {"eye": [3, 2, 3], "target": [0, 0, 0], "width": 32, "height": 24},
@@ -157,7 +157,7 @@ def test_out_of_range_face_index_is_named():
 
 
 def _where(text):
-    from shadowlab.scene import _Where
+    from shadowlab.core.scene import _Where
 
     return _Where("s.json", [text])
 
@@ -220,7 +220,7 @@ def test_bad_technique_arguments(case, tiny_buffers):
 
 
 def test_memory_is_checked_before_allocating(monkeypatch):
-    from shadowlab import buffers
+    from shadowlab.core import buffers
 
     scene = sl.scene_from_dict(with_change(("light", "resolution"), 16384))
     monkeypatch.setattr(buffers, "available_memory_bytes", lambda: 2 * 2**30)

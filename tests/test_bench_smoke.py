@@ -18,7 +18,7 @@ import pytest
 import moderngl  # noqa: F401  (a peer CI installs: fail, never skip)
 import matplotlib  # noqa: F401  (a peer CI installs: fail, never skip)
 
-from shadowlab import bench  # noqa: E402
+from shadowlab.peers import bench  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -80,7 +80,7 @@ def test_report_only_rewrites_markdown(quick_run):
 
 
 def test_gate_refuses_wrong_output():
-    from shadowlab.buffers import render_gbuffer, render_shadow_map
+    from shadowlab.core.buffers import render_gbuffer, render_shadow_map
     from shadowlab.peers.llvmpipe import GLPeer
     from shadowlab.peers.llvmpipe_shadows import GLShadowRenderer
 
@@ -103,9 +103,8 @@ def test_gate_refuses_wrong_output():
 
 
 def test_cli_registers_bench():
-    from shadowlab.cli import _register_optional, build_parser
+    from shadowlab.cli import build_parser
 
-    _register_optional()
     args = build_parser().parse_args(["bench", "--quick", "--out", "x", "--threads", "1"])
     assert args.command == "bench" and args.quick and args.threads == "1"
 

@@ -11,14 +11,14 @@ import pytest
 import embreex  # noqa: F401  (a peer CI installs: fail, never skip)
 import matplotlib  # noqa: F401  (a peer CI installs: fail, never skip)
 
-from shadowlab import metrics  # noqa: E402
-from shadowlab.buffers import render_gbuffer, render_shadow_map  # noqa: E402
+from shadowlab.measure import metrics  # noqa: E402
+from shadowlab.core.buffers import render_gbuffer, render_shadow_map  # noqa: E402
 from shadowlab.cli import main  # noqa: E402
 from shadowlab.demo import demo_scene_dict  # noqa: E402
-from shadowlab.outputs import save_json  # noqa: E402
-from shadowlab.reference import reference_visibility  # noqa: E402
-from shadowlab.scene import load_scene  # noqa: E402
-from shadowlab.techniques import visibility  # noqa: E402
+from shadowlab.core.files import save_json  # noqa: E402
+from shadowlab.measure.reference import reference_visibility  # noqa: E402
+from shadowlab.core.scene import load_scene  # noqa: E402
+from shadowlab.core.techniques import visibility  # noqa: E402
 
 WIDTH, HEIGHT, MAP = 96, 64, 256
 SAMPLES = 16

@@ -1,4 +1,4 @@
-"""shadowlab.metrics on synthetic inputs whose answers are known by construction."""
+"""shadowlab.measure.metrics on synthetic inputs whose answers are known by construction."""
 from __future__ import annotations
 
 import math
@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from shadowlab import metrics
-from shadowlab.buffers import GBuffer, render_shadow_map
-from shadowlab.scene import scene_from_dict
+from shadowlab.measure import metrics
+from shadowlab.core.buffers import GBuffer, render_shadow_map
+from shadowlab.core.scene import scene_from_dict
 
 H, W = 40, 60
 DX = 0.05            # world spacing of the synthetic floor grid (world units per pixel)

@@ -1,5 +1,5 @@
 """shadowlab as an oracle: export, buffer loading, convention conversions, verdicts and the
-recognised causes (shadowlab.oracle, shadowlab.cli_oracle).
+recognised causes (shadowlab.measure.oracle, shadowlab.cli.oracle).
 
 Conversions are checked against hand-made buffers whose right answer is known; the
 causes against "their" buffers made by shadowlab itself with the mistake put in, so the
@@ -16,15 +16,14 @@ import pytest
 
 from shadowlab import render_gbuffer, render_shadow_map, visibility
 from shadowlab.cli import main
-from shadowlab.errors import ParameterError, ShadowlabError
-from shadowlab.oracle import (BufferFileError, Convention, DepthFrame, LoadedBuffer, export_scene,
+from shadowlab.vocab.errors import ParameterError, ShadowlabError
+from shadowlab.measure.oracle import (BufferFileError, Convention, DepthFrame, LoadedBuffer, export_scene,
                               load_buffer, load_exported_triangles, parse_convention, regions, run_check,
                               select_channel, shift_matrix, shifted_shadow_map, to_shadowlab)
-from shadowlab.pipeline import technique_params
-from shadowlab.raster import rasterize
-from shadowlab.scene import load_scene
-from shadowlab.techniques import poisson_disk, vogel_disk
-from shadowlab.transforms import cube_face_views, ortho, perspective
+from shadowlab.core.raster import rasterize
+from shadowlab.core.scene import load_scene
+from shadowlab.core.techniques import poisson_disk, vogel_disk
+from shadowlab.vocab.transforms import cube_face_views, ortho, perspective
 
 WIDTH, HEIGHT, RESOLUTION = 96, 64, 256
 POINT_RESOLUTION = 64
@@ -83,7 +82,7 @@ def check_mem(world, theirs, technique="pcf", kind="visibility", **kwargs):
 
 
 def ours_vis(world, technique="pcf", sm=None, **overrides):
-    params = technique_params(world["scene"], technique, overrides)
+    params = world["scene"].technique_params(technique, overrides)
     return visibility(world["gb"], sm if sm is not None else world["sm"], technique, **params)
 
 

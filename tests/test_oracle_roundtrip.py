@@ -18,7 +18,7 @@ import shadowlab.peers.llvmpipe  # noqa: F401  (a peer CI installs: fail, never 
 import shadowlab.peers.llvmpipe_shadows as shadows
 
 from shadowlab.cli import main  # noqa: E402
-from shadowlab.oracle import load_exported_triangles, shift_matrix  # noqa: E402
+from shadowlab.measure.oracle import load_exported_triangles, shift_matrix  # noqa: E402
 from shadowlab.peers.llvmpipe import GLPeer  # noqa: E402
 
 from test_oracle import SCENE, write_scene  # noqa: E402
@@ -86,7 +86,7 @@ def save_tiff(path, array):
 
 
 def test_exported_glb_is_what_shadowlab_rasterizes(export):
-    from shadowlab.scene import load_scene
+    from shadowlab.core.scene import load_scene
 
     expected = load_scene(export["scene_path"]).triangles()
     np.testing.assert_array_equal(export["triangles"].astype(np.float32), expected.astype(np.float32))

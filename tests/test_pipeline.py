@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 import shadowlab as sl
-from shadowlab import cli, outputs
+from shadowlab import cli
+from shadowlab.core import files as outputs
 from shadowlab.demo import demo_scene, demo_scene_dict
 
 REPO = Path(__file__).resolve().parents[1]
@@ -189,7 +190,7 @@ def test_killed_render_leaves_no_partial_outputs(tmp_path):
     path = small_scene_file(tmp_path, resolution=2048)
     out = tmp_path / "o"
     script = textwrap.dedent(f"""
-        import os, signal, shadowlab.outputs as o
+        import os, signal, shadowlab.core.files as o
         real = o.atomic_write_bytes
         def write_then_die(path, data):
             if str(path).endswith('shadow_map.npz'):
@@ -265,7 +266,7 @@ def test_valid_but_odd_scenes_render_correctly():
     ref = sl.reference_visibility(scene, gb)
     # Where the surface faces the light the shadow test decides (all in the box's shadow);
     # faces turned away are dark by n.l in shading whatever the test says.
-    from shadowlab.shading import light_directions
+    from shadowlab.core.shading import light_directions
 
     facing = np.sum(gb.geometric_normal * light_directions(scene.light, gb.position), axis=-1) > 0
     assert facing.sum() > 100

@@ -7,8 +7,8 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from shadowlab.raster import rasterize
-from shadowlab.transforms import look_at, ortho, perspective
+from shadowlab.core.raster import rasterize
+from shadowlab.vocab.transforms import look_at, ortho, perspective
 
 from naive import naive_rasterize
 

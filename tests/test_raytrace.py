@@ -1,4 +1,4 @@
-"""Tests of shadowlab.raytrace.RayCaster (Embree via embreex)."""
+"""Tests of shadowlab.measure.raytrace.RayCaster (Embree via embreex)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 import embreex  # noqa: F401  (a peer CI installs: fail, never skip)
 import trimesh
 
-from shadowlab.raytrace import RayCaster  # noqa: E402
+from shadowlab.measure.raytrace import RayCaster  # noqa: E402
 
 from naive_raytrace import naive_cast  # noqa: E402
 

@@ -1,7 +1,7 @@
-"""Closed-form checks of shadowlab.reference.reference_visibility.
+"""Closed-form checks of shadowlab.measure.reference.reference_visibility.
 
 The scene / G-buffer objects here are tiny stand-ins (SimpleNamespace) for
-shadowlab.scene / shadowlab.buffers, implementing only the fields the
+shadowlab.core.scene / shadowlab.core.buffers, implementing only the fields the
 reference uses (see the reference_visibility docstring).
 """
 
@@ -14,8 +14,8 @@ import pytest
 
 import embreex  # noqa: F401  (a peer CI installs: fail, never skip)
 
-from shadowlab.raytrace import RayCaster  # noqa: E402
-from shadowlab.reference import (RAY_OFFSET_REL, reference_visibility,  # noqa: E402
+from shadowlab.measure.raytrace import RayCaster  # noqa: E402
+from shadowlab.measure.reference import (RAY_OFFSET_REL, reference_visibility,  # noqa: E402
                                  stratified_grid_shape)
 
 # --- geometry of the closed-form scene (world units, Y up) -----------------

@@ -1,4 +1,4 @@
-"""shadowlab.refshading: the shading integral with visibility inside vs the split approximation.
+"""shadowlab.measure.refshading: the shading integral with visibility inside vs the split approximation.
 
 Scene: a floor point at the origin under a square spot light of side ``size`` at height
 LIGHT_HEIGHT looking straight down; optionally a half-plane occluder at OCCLUDER_HEIGHT
@@ -14,9 +14,9 @@ import pytest
 
 import embreex  # noqa: F401  (a peer CI installs: fail, never skip)
 
-from shadowlab.reference import reference_visibility  # noqa: E402
-from shadowlab.refshading import approximation_summary, reference_shading  # noqa: E402
-from shadowlab.scene import scene_from_dict  # noqa: E402
+from shadowlab.measure.reference import reference_visibility  # noqa: E402
+from shadowlab.measure.refshading import approximation_summary, reference_shading  # noqa: E402
+from shadowlab.core.scene import scene_from_dict  # noqa: E402
 
 from test_metrics import floor_gbuffer  # noqa: E402
 
@@ -123,7 +123,7 @@ def test_glossy_small_light_holds():
 
 
 def test_bad_parameters():
-    from shadowlab.errors import ParameterError
+    from shadowlab.vocab.errors import ParameterError
 
     scene = make_scene(LARGE_LIGHT)
     gb = point_gbuffer(EYE_SYMMETRIC)

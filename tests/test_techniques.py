@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import shadowlab as sl
-from shadowlab.techniques import ShadowlabWarning, check_params, technique_names
-from shadowlab.transforms import look_at, ortho
+from shadowlab.core.techniques import ShadowlabWarning, check_params, technique_names
+from shadowlab.vocab.transforms import look_at, ortho
 
 from naive import naive_hard_visibility, naive_pcf_box
 from scenes import (grazing_scene, parallel_squares_closed_form, parallel_squares_scene, synthetic_gbuffer,

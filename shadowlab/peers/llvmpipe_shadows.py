@@ -50,7 +50,7 @@ import numpy as np
 
 import moderngl
 
-from ..techniques import check_params, grid_taps, poisson_disk, vogel_disk
+from ..core.techniques import check_params, grid_taps, poisson_disk, vogel_disk
 from .llvmpipe import GLGeometry, GLPeer, _as_matrix, _as_triangles
 
 __all__ = ["GLShadowRenderer", "GLShadowGeometry", "GLShadowMap", "TECHNIQUES"]

@@ -8,15 +8,16 @@ CLI prints as one line with exit status 2. See docs/oracle.md.
 """
 from __future__ import annotations
 
-from .oracle import DEFAULT_MAX_FRACTION, DEFAULT_REFERENCE_SAMPLES, DEFAULT_TOLERANCE, KINDS
+from ..measure.oracle import DEFAULT_MAX_FRACTION, DEFAULT_REFERENCE_SAMPLES, DEFAULT_TOLERANCE, KINDS
+from .common import apply_threads, parse_set
+from ..measure.oracle import export_scene
+from ..core.scene import load_scene
+from ..measure.oracle import run_check
 
 
 def cmd_export(args):
-    from .cli import _apply_threads, parse_set
-    from .oracle import export_scene
-    from .scene import load_scene
 
-    _apply_threads(args)
+    apply_threads(args)
     scene = load_scene(args.scene)
     written = export_scene(scene, args.out, technique=args.technique, overrides=parse_set(args.set))
     print(f"exported {len(scene.triangles())} triangles, camera {scene.camera.width}x{scene.camera.height}, "
@@ -25,11 +26,8 @@ def cmd_export(args):
 
 
 def cmd_check(args):
-    from .cli import _apply_threads, parse_set
-    from .oracle import run_check
-    from .scene import load_scene
 
-    _apply_threads(args)
+    apply_threads(args)
     scene = load_scene(args.scene)
     result = run_check(scene, args.theirs, technique=args.technique, kind=args.kind, conventions=args.convention,
                        auto=args.auto, array=args.array, overrides=parse_set(args.set), tolerance=args.tolerance,

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError
+from ..vocab.errors import ParameterError
 
 # Fraction of the albedo seen in full shadow, so shadowed shapes stay readable.
 AMBIENT = 0.15

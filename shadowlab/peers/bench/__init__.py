@@ -44,7 +44,21 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ShadowlabError
+from ...vocab.errors import ShadowlabError
+from ...demo import demo_scene_dict
+from ...core.scene import scene_from_dict
+from ...core.techniques import visibility
+from ...core.buffers import render_gbuffer, render_shadow_map
+from ...core.raster import rasterize
+from ..llvmpipe import GLPeer
+from ..llvmpipe_shadows import GLShadowRenderer
+from ...demo import demo_scene
+from ...vocab.transforms import look_at, perspective
+from ...measure.reference import reference_visibility
+from ...core.buffers import render_gbuffer
+from ...core.buffers import scene_memory_bytes
+from ...core.files import prepare_out_dir, save_json
+from ...core.files import save_json
 
 # Timed rounds per measurement (medians of these) and untimed warm-up rounds before them.
 REPEATS = 5
@@ -114,7 +128,6 @@ def default_models_dir() -> Path:
 
 def scene_dict(name: str, quick: bool = False, models_dir=None) -> dict:
     """Scene document of a benchmark scene; ``quick`` shrinks images, maps and meshes."""
-    from .demo import demo_scene_dict
 
     w, h, r = (160, 90, 256) if quick else (1280, 720, 2048)
     if name == "small":
@@ -164,7 +177,6 @@ def scene_dict(name: str, quick: bool = False, models_dir=None) -> dict:
 
 
 def build_scene(name: str, quick: bool = False, models_dir=None):
-    from .scene import scene_from_dict
 
     return scene_from_dict(scene_dict(name, quick, models_dir), source=f"<bench:{name}>")
 
@@ -227,7 +239,6 @@ def agreement(scene, sm, gb, peer, gl, geom, geom_n) -> dict:
 
     Returns the measured fractions; raises :class:`BenchmarkRefused` past the GATE_* bounds.
     """
-    from .techniques import visibility
 
     cam = scene.camera
     view, proj, res = _light_matrices(scene)
@@ -281,9 +292,6 @@ def time_scene(scene, peer, gl, geom, geom_n, repeats: int, warmup: int) -> dict
     Returns {item: {"shadowlab": [s...], "llvmpipe": [s...]}} with ``repeats`` values each,
     plus "light_raster" (shadowlab's ``rasterize`` alone, the light pass's kernel).
     """
-    from .buffers import render_gbuffer, render_shadow_map
-    from .raster import rasterize
-    from .techniques import visibility
 
     cam = scene.camera
     view, proj, res = _light_matrices(scene)
@@ -341,8 +349,6 @@ def worker(spec: dict) -> dict:
     """Everything measured at one thread count; run in a fresh process (LP_NUM_THREADS)."""
     import numba
 
-    from .peers.llvmpipe import GLPeer
-    from .peers.llvmpipe_shadows import GLShadowRenderer
 
     threads = int(spec["threads"])
     numba.set_num_threads(threads)
@@ -360,7 +366,6 @@ def worker(spec: dict) -> dict:
                 entry["refused"] = str(exc)
                 continue
             entry.update(scene_info(scene))
-            from .buffers import render_gbuffer, render_shadow_map
 
             geom = gl.upload(scene.triangles())
             geom_n = peer.upload(scene.triangles(), scene.corner_normals())
@@ -389,11 +394,6 @@ def worker(spec: dict) -> dict:
 def sweeps(peer, gl, quick: bool) -> dict:
     """Time against triangle count (light raster at SWEEP_MAP_SIDE^2) and against megapixels
     (light pass at R^2 = MP, camera G-buffer and PCF 5x5 kernel at 16:9 W x H = MP)."""
-    from .buffers import render_gbuffer, render_shadow_map
-    from .demo import demo_scene
-    from .raster import rasterize
-    from .techniques import visibility
-    from .transforms import look_at, perspective
 
     repeats = QUICK_REPEATS if quick else SWEEP_REPEATS
     side = 256 if quick else SWEEP_MAP_SIDE
@@ -456,8 +456,6 @@ def sweeps(peer, gl, quick: bool) -> dict:
 
 def reference_rays(quick: bool) -> dict:
     """Rays per second of the ray-traced reference on the small scene (hard and 4 samples)."""
-    from . import reference_visibility
-    from .buffers import render_gbuffer
 
     scene = build_scene("small", quick)
     gb = render_gbuffer(scene)
@@ -475,9 +473,6 @@ def reference_rays(quick: bool) -> dict:
 
 def memory_worker(spec: dict) -> dict:
     """Peak RSS of shadowlab alone rendering one scene (light, G-buffer, PCF, PCSS)."""
-    from .buffers import render_gbuffer, render_shadow_map
-    from .scene import scene_memory_bytes
-    from .techniques import visibility
 
     scene = build_scene(spec["scene"], spec["quick"], spec.get("models"))
     scene.triangles()
@@ -529,13 +524,13 @@ def first_call(quick: bool) -> dict:
 
 
 def _run_subprocess(kind: str, spec: dict, env_extra: dict | None = None) -> dict:
-    """Run ``python -m shadowlab.bench --_worker KIND SPEC`` and return its JSON result."""
+    """Run ``python -m shadowlab.peers.bench --_worker KIND SPEC`` and return its JSON result."""
     with tempfile.TemporaryDirectory(prefix="shadowlab-bench-") as tmp:
         spec_path = Path(tmp) / "spec.json"
         out_path = Path(tmp) / "result.json"
         spec_path.write_text(json.dumps(dict(spec, out=str(out_path))))
         env = dict(os.environ, **(env_extra or {}))
-        proc = subprocess.run([sys.executable, "-m", "shadowlab.bench", "--_worker", kind, str(spec_path)],
+        proc = subprocess.run([sys.executable, "-m", "shadowlab.peers.bench", "--_worker", kind, str(spec_path)],
                               env=env, capture_output=True, text=True)
         if proc.returncode != 0 or not out_path.is_file():
             raise ShadowlabError(f"benchmark {kind} subprocess failed (exit {proc.returncode}):\n"
@@ -805,7 +800,6 @@ def run(out_dir, quick: bool = False, scenes=SCENE_NAMES, threads=THREAD_COUNTS,
         warmup: int = WARMUP_ROUNDS, sweep: bool = True, first: bool = True, memory: bool = True,
         reference: bool = True, models=None, log=print) -> dict:
     """Run the whole benchmark; writes results.json, results.md (and scaling.png) into ``out_dir``."""
-    from .outputs import prepare_out_dir, save_json
 
     out = prepare_out_dir(out_dir)
     repeats = repeats if repeats is not None else (QUICK_REPEATS if quick else REPEATS)
@@ -849,7 +843,6 @@ def run(out_dir, quick: bool = False, scenes=SCENE_NAMES, threads=THREAD_COUNTS,
 
 def write_report(out_dir) -> dict:
     """Rewrite results.md, scaling.png and the summary of an existing results.json."""
-    from .outputs import save_json
 
     out = Path(out_dir)
     try:
@@ -919,7 +912,3 @@ def main(argv=None) -> int:
     except ShadowlabError as exc:
         print(f"shadowlab bench: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

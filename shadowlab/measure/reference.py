@@ -62,7 +62,7 @@ from typing import Optional
 
 import numpy as np
 
-from .errors import ParameterError
+from ..vocab.errors import ParameterError
 
 from .raytrace import RayCaster
 

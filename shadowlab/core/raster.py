@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from .errors import ParameterError
+from ..vocab.errors import ParameterError
 
 # Window coordinates are snapped to 1/2**SUBPIXEL_BITS pixel (GL implementations use 8 bits).
 SUBPIXEL_BITS = 8

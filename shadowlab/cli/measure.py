@@ -19,7 +19,17 @@ import re
 import time
 from dataclasses import replace
 
-from .errors import ParameterError
+from ..vocab.errors import ParameterError
+from ..vocab.constants import MAX_SIDE
+from ..core.scene import load_scene
+from ..core.buffers import render_gbuffer
+from .common import apply_threads
+from ..core.files import prepare_out_dir, save_json, save_npy, save_png
+from ..measure.raytrace import RayCaster
+from ..measure.reference import reference_visibility
+from ..measure.refshading import BRDFS
+from ..measure.refshading import approximation_summary, reference_shading
+from ..measure.report import parse_set, parse_techniques, plan_runs, run_compare, write_compare
 
 DEFAULT_SAMPLES = 256
 
@@ -33,7 +43,6 @@ def _size(text):
 
 def load_with_overrides(args):
     """The scene of ``args.scene`` with --size and --map-resolution applied."""
-    from .scene import MAX_SIDE, load_scene
 
     scene = load_scene(args.scene)
     if args.size:
@@ -68,16 +77,10 @@ def _common(p):
 def cmd_reference(args):
     import numpy as np
 
-    from .buffers import render_gbuffer
-    from .cli import _apply_threads
-    from .outputs import prepare_out_dir, save_json, save_npy, save_png
-    from .raytrace import RayCaster
-    from .reference import reference_visibility
 
-    _apply_threads(args)
+    apply_threads(args)
     _check_samples(args)
     brdfs = [b.strip() for b in args.brdf.split(",") if b.strip()]
-    from .refshading import BRDFS
 
     for b in brdfs:
         if b not in BRDFS:
@@ -95,7 +98,6 @@ def cmd_reference(args):
     meta = {"scene": scene.source, "digest": scene.digest, "samples": args.samples, "seed": args.seed,
             "stats": stats, "approximation": {}}
     if args.shading:
-        from .refshading import approximation_summary, reference_shading
 
         for b in brdfs:
             st = {}
@@ -148,10 +150,8 @@ def _line(text):
 
 
 def cmd_compare(args):
-    from .cli import _apply_threads
-    from .report import parse_set, parse_techniques, plan_runs, run_compare, write_compare
 
-    _apply_threads(args)
+    apply_threads(args)
     _check_samples(args)
     techniques = parse_techniques(args.techniques)
     fixed = parse_set(args.set)

@@ -1,16 +1,16 @@
 """``shadowlab bench``: the benchmarks against Mesa llvmpipe (see benchmarks/README.md)."""
 from __future__ import annotations
+from ..peers.bench import run_from_args
+from ..peers.bench import add_arguments
 
 
 def cmd_bench(args) -> int:
-    from .bench import run_from_args
 
     return run_from_args(args)
 
 
 def register(subparsers) -> None:
     """Add the ``bench`` subcommand to the ``shadowlab`` parser."""
-    from .bench import add_arguments
 
     p = subparsers.add_parser("bench", help="benchmark shadowlab against Mesa llvmpipe (GL) on the same scenes")
     add_arguments(p)

@@ -6,19 +6,17 @@ interpolates the surface attributes at every pixel centre (``interpolate``).
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 from numba import njit, prange
 
-from .errors import ParameterError, ResourceError
+from ..vocab.constants import MEMORY_FRACTION
+from ..vocab.errors import ParameterError, ResourceError
 from .raster import rasterize
-from .scene import Scene, available_memory_bytes, scene_memory_bytes
-
-LIGHT_TYPE_CODES = {"spot": 0, "directional": 1, "point": 2}
-# Refuse a render whose buffers would need more than this fraction of the available memory.
-MEMORY_FRACTION = 0.8
+from .scene import Scene
 
 
 @dataclass
@@ -106,6 +104,28 @@ class GBuffer:
     @property
     def shape(self):
         return self.depth.shape
+
+
+def scene_memory_bytes(camera_width, camera_height, light_resolution, faces) -> int:
+    """Bytes the buffers of one render need (G-buffer and shadow map with the rasterizer's scratch)."""
+    gbuffer_per_pixel = 4 * 3 * 4 + 4 * 4 + 1 + 4 * 4  # 4 vec3 channels, 4 scalars, mask, raster scratch
+    shadow_per_texel = 4 * 4 + 4 * 3  # depth, second, linear, id + moments scratch
+    return int(camera_width * camera_height * gbuffer_per_pixel + faces * light_resolution ** 2 * shadow_per_texel)
+
+
+def available_memory_bytes() -> int:
+    """Memory available to this process (MemAvailable on Linux), or a large number if unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return 1 << 62
 
 
 def check_memory(width, height, resolution, faces):

@@ -7,30 +7,26 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
-from .errors import MeshError, SceneError, closest
-from .transforms import cube_face_views, look_at, look_at_basis, ortho, perspective
+from ..vocab.constants import LIGHT_TYPES, MAX_SIDE, MAX_SUBDIVISIONS
+from ..vocab.errors import MeshError, SceneError, closest
+from ..vocab.params import check_params, check_scene_params
+from ..vocab.transforms import cube_face_views, look_at, look_at_basis, ortho, perspective
 
 try:  # Python 3.11+
     import tomllib
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-LIGHT_TYPES = ("spot", "directional", "point")
 PRIMITIVES = ("plane", "box", "icosphere")
 # A triangle whose area is below this fraction of its longest edge squared is degenerate
 # (about float64's resolution): it is skipped, counted and reported.
 DEGENERATE_AREA_REL = 1e-14
-# Largest accepted image or shadow-map side in pixels (the rasterizer's fixed-point range).
-MAX_SIDE = 16384
-# Icosphere subdivisions beyond this give > 20 M triangles.
-MAX_SUBDIVISIONS = 8
 
 
 @dataclass(frozen=True)
@@ -184,6 +180,10 @@ class Scene:
         """Diagonal of the bounding box of all geometry, in world units (>0): epsilons derive from it."""
         diag = float(np.linalg.norm(self.bounds[1] - self.bounds[0]))
         return diag if diag > 0 else 1.0
+
+    def technique_params(self, technique: str, overrides: dict | None = None) -> dict:
+        """This scene's parameters for ``technique`` updated by ``overrides``, checked, with defaults."""
+        return check_params(technique, {**self.params.get(technique, {}), **(overrides or {})})
 
     @cached_property
     def digest(self) -> str:
@@ -572,8 +572,6 @@ def scene_from_dict(data, source=None, base_dir=None) -> Scene:
     params = data.get("params", {})
     if not isinstance(params, dict):
         (where / "params").fail("must be a table of technique name -> parameters")
-    from .techniques import check_scene_params  # late import: techniques build on scenes
-
     check_scene_params(params, str(where / "params"))
     return Scene(camera=camera, light=light, meshes=meshes, params=params, source=source)
 
@@ -604,25 +602,3 @@ def load_scene(path) -> Scene:
     else:
         raise SceneError(f"{path}: unknown scene file type '{suffix}' (use .json or .toml)")
     return scene_from_dict(data, source=str(path), base_dir=path.parent)
-
-
-def scene_memory_bytes(camera_width, camera_height, light_resolution, faces) -> int:
-    """Bytes the buffers of one render need (G-buffer and shadow map with the rasterizer's scratch)."""
-    gbuffer_per_pixel = 4 * 3 * 4 + 4 * 4 + 1 + 4 * 4  # 4 vec3 channels, 4 scalars, mask, raster scratch
-    shadow_per_texel = 4 * 4 + 4 * 3  # depth, second, linear, id + moments scratch
-    return int(camera_width * camera_height * gbuffer_per_pixel + faces * light_resolution ** 2 * shadow_per_texel)
-
-
-def available_memory_bytes() -> int:
-    """Memory available to this process (MemAvailable on Linux), or a large number if unknown."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return 1 << 62

@@ -35,8 +35,21 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .errors import OutputError, ParameterError, ShadowlabError, closest
+from ..vocab.constants import __version__
+from ..vocab.errors import OutputError, ParameterError, ShadowlabError, closest
+from ..vocab.patterns import PIXEL_HASH_GLSL, grid_taps, pixel_hash_vectors, poisson_disk, vogel_disk
+from ..core.techniques import TECHNIQUE_PARAMS
+from ..core.scene import describe_camera, describe_light
+from ..core.techniques import technique_names
+from ..vocab.constants import CUBE_FACE_NAMES
+from ..core.files import atomic_write_bytes, prepare_out_dir, save_json
+from ..core.techniques import check_params
+from ..vocab.transforms import window_depth_from_view_depth
+from ..core.raster import rasterize
+from ..core.techniques import visibility
+from ..core.buffers import render_gbuffer, render_shadow_map
+from .reference import reference_visibility
+from ..core.files import prepare_out_dir, save_json, save_png
 
 # ---------------------------------------------------------------------------------------
 # Constants
@@ -78,7 +91,6 @@ BIAS_SCALE = 4.0
 MIN_PANEL_PX = 192
 LABEL_PX = 16
 # Hash test vectors exported with the sample patterns: (row, col, seed).
-HASH_TEST_VECTORS = ((0, 0, 0), (0, 1, 0), (1, 0, 0), (17, 42, 0), (63, 95, 3), (719, 1279, 7), (2047, 4095, 12345))
 
 
 class BufferFileError(ShadowlabError):
@@ -140,28 +152,8 @@ def _matrix(m) -> list:
     return np.asarray(m, dtype=np.float64).tolist()
 
 
-def pixel_hash_vectors() -> list:
-    """[{row, col, seed, value}] of shadowlab's per-pixel rotation hash, for ports to test against."""
-    from .lightspace import pixel_hash
-
-    return [{"row": r, "col": c, "seed": s, "value": float(pixel_hash(r, c, s))} for r, c, s in HASH_TEST_VECTORS]
-
-
-PIXEL_HASH_GLSL = """\
-// shadowlab.lightspace.pixel_hash: PCG output function of the pixel, in [0, 1).
-// All arithmetic on 32-bit unsigned integers (wrapping); shadowlab divides in float64.
-double pixel_hash(uint row, uint col, uint seed) {
-    uint state = (row * 73856093u) ^ (col * 19349663u) ^ (seed * 83492791u);
-    state = state * 747796405u + 2891336453u;
-    uint word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
-    word = (word >> 22u) ^ word;
-    return double(word) / 4294967296.0;
-}"""
-
-
 def sample_patterns(scene, technique_parameters: dict) -> dict:
     """The tap offsets (texels) and per-pixel rotation rules of PCF and PCSS."""
-    from .techniques import grid_taps, poisson_disk, vogel_disk
 
     pcf = technique_parameters["pcf"]
     pcss = technique_parameters["pcss"]
@@ -202,7 +194,6 @@ def sample_patterns(scene, technique_parameters: dict) -> dict:
 
 def describe_params(technique: str, params: dict) -> dict:
     """{name: {value, unit, doc}} of a technique's full parameter set."""
-    from .techniques import TECHNIQUE_PARAMS
 
     spec = TECHNIQUE_PARAMS[technique]
     return {k: {"value": v, "unit": spec[k].unit, "doc": spec[k].doc} for k, v in params.items()}
@@ -210,15 +201,11 @@ def describe_params(technique: str, params: dict) -> dict:
 
 def export_description(scene, technique: str | None = None, overrides: dict | None = None) -> dict:
     """The ``cameras.json`` document of a scene (see docs/oracle.md)."""
-    from .pipeline import technique_params
-    from .scene import describe_camera, describe_light
-    from .techniques import technique_names
-    from .transforms import CUBE_FACE_NAMES
 
     cam, light = scene.camera, scene.light
     all_params = {}
     for name in technique_names():
-        all_params[name] = technique_params(scene, name, (overrides or {}) if name == technique else {})
+        all_params[name] = scene.technique_params(name, overrides if name == technique else None)
     views = light.view_from_world
     light_proj = light.clip_from_view
     mesh_of_triangle = scene.triangle_mesh_id()
@@ -282,10 +269,8 @@ def export_description(scene, technique: str | None = None, overrides: dict | No
 
 def export_scene(scene, out_dir, technique: str | None = None, overrides: dict | None = None) -> list:
     """Write scene.glb, scene.obj and cameras.json into ``out_dir``; returns the paths."""
-    from .outputs import atomic_write_bytes, prepare_out_dir, save_json
 
     if technique is not None:
-        from .techniques import check_params
 
         check_params(technique, dict(overrides or {}))
     elif overrides:
@@ -564,7 +549,6 @@ def to_shadowlab(data: np.ndarray, convention: Convention, kind: str, frame: Dep
     range=ndc -> 0.5 z + 0.5, then reversed_z -> 1 - d.
     Returns float64 (H, W) or (F, R, R).
     """
-    from .transforms import window_depth_from_view_depth
 
     c = convention
     out = np.array(select_channel(data, c.channel, kind, path), dtype=np.float64)
@@ -805,7 +789,6 @@ def shift_matrix(du: float, dv: float, width: int, height: int) -> np.ndarray:
 def shifted_shadow_map(scene, sm, du: float, dv: float):
     """The light's map rendered with its image moved by (du, dv) texels, looked up as usual:
     what a renderer with a half-texel viewport offset (D3D9-style pixel centres) stores."""
-    from .raster import rasterize
 
     r = sm.resolution
     proj = shift_matrix(du, dv, r, r) @ sm.light_proj
@@ -821,7 +804,6 @@ def our_buffer(kind: str, gb, sm, technique: str, params: dict) -> np.ndarray:
     """shadowlab's buffer of ``kind``: visibility (H, W), G-buffer depth (H, W) or the
     light's depth map ((R, R), or (6, R, R) for a point light)."""
     if kind == "visibility":
-        from .techniques import visibility
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
@@ -832,7 +814,6 @@ def our_buffer(kind: str, gb, sm, technique: str, params: dict) -> np.ndarray:
 
 
 def _half_texel_candidates(kind, scene, gb, sm, technique, params):
-    from .raster import rasterize
 
     shifts = [(du, dv) for du in (-HALF_TEXEL, 0.0, HALF_TEXEL) for dv in (-HALF_TEXEL, 0.0, HALF_TEXEL)
               if (du, dv) != (0.0, 0.0)]
@@ -851,7 +832,6 @@ def _bias_candidates(technique: str, params: dict):
     """(name, technique, params) of shadowlab with less and with more depth bias."""
     if technique not in BIASED_TECHNIQUES:
         return
-    from .techniques import check_params
 
     if technique == "hard":
         yield "bias_too_large", "bias", check_params("bias", {})
@@ -938,7 +918,6 @@ def likely_causes(kind, scene, gb, sm, technique, params, theirs, ours, base_res
                        "fraction_if_fixed": r["fraction"], "shift_texels": [du, dv]})
     # Bias: does ours with less / more bias match?
     if kind == "visibility":
-        from .techniques import visibility
 
         for name, tech, alt_params in _bias_candidates(technique, params):
             with warnings.catch_warnings():
@@ -1081,12 +1060,10 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
         out_dir: if given, check.json and check.png are written there.
         buffers: optional (sm, gb) already rendered for ``scene``.
     """
-    from .buffers import render_gbuffer, render_shadow_map
-    from .pipeline import technique_params
 
     if kind not in KINDS:
         raise ParameterError(f"unknown --kind '{kind}'{closest(kind, KINDS)}; choose one of {', '.join(KINDS)}")
-    params = technique_params(scene, technique, overrides or {})
+    params = scene.technique_params(technique, overrides)
     tol = DEFAULT_TOLERANCE[kind] if tolerance is None else float(tolerance)
     if not (math.isfinite(tol) and tol >= 0):
         raise ParameterError(f"--tolerance must be a finite number >= 0, got {tolerance!r}")
@@ -1186,7 +1163,6 @@ def _reference_quality(scene, gb, kind, technique, theirs, ours, tol, samples) -
         import embreex  # noqa: F401
     except ImportError:
         return {"skipped": "the ray-traced reference needs embreex: pip install shadowlab[oracle]"}
-    from . import reference_visibility
 
     n = 1 if technique in HARD_TECHNIQUES else int(samples)
     ref = reference_visibility(scene, gb, samples=n).astype(np.float64)
@@ -1317,7 +1293,6 @@ def check_image(check: CheckResult) -> np.ndarray:
 
 def write_check(out_dir, check: CheckResult) -> list:
     """Write check.json and check.png into ``out_dir``; returns the paths."""
-    from .outputs import prepare_out_dir, save_json, save_png
 
     out = prepare_out_dir(out_dir)
     save_json(out / CHECK_JSON_NAME, check.report)

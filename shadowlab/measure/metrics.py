@@ -43,7 +43,7 @@ import math
 
 import numpy as np
 
-from .errors import ParameterError
+from ..vocab.errors import ParameterError
 
 #: A reference value within this of 1 (0) counts as fully lit (fully shadowed). Reference
 #: visibility is a fraction k / N of rays, so any eps < 1 / N separates the classes exactly.
@@ -62,12 +62,6 @@ WIDTH_LEVELS = (0.1, 0.9)
 
 # ---------------------------------------------------------------------------------------
 # Light space
-
-
-def _light_types():
-    from .buffers import LIGHT_TYPE_CODES
-
-    return LIGHT_TYPE_CODES
 
 
 def _cube_faces(d: np.ndarray) -> np.ndarray:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import OutputError
+from ..vocab.errors import OutputError
 
 
 def prepare_out_dir(path) -> Path:

@@ -16,7 +16,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-SPOT, DIRECTIONAL, POINT = 0, 1, 2
+from ..vocab.constants import DIRECTIONAL, LIGHT_TYPE_CODES, POINT
+
 
 
 @njit(cache=True, inline="always")
@@ -157,21 +158,8 @@ def receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, u, v,
     return lin if linear else depth
 
 
-@njit(cache=True, inline="always")
-def pixel_hash(row, col, seed):
-    """A 32-bit integer hash of a pixel (PCG output function), in [0, 1): the per-pixel
-    rotation of sample patterns, identical on every run and thread count."""
-    state = np.uint64((row * 73856093) ^ (col * 19349663) ^ (seed * 83492791)) & np.uint64(0xFFFFFFFF)
-    state = (state * np.uint64(747796405) + np.uint64(2891336453)) & np.uint64(0xFFFFFFFF)
-    word = (((state >> ((state >> np.uint64(28)) + np.uint64(4))) ^ state) * np.uint64(277803737)) & np.uint64(0xFFFFFFFF)
-    word = (word >> np.uint64(22)) ^ word
-    return np.float64(word & np.uint64(0xFFFFFFFF)) / 4294967296.0
-
-
 def light_arrays(sm):
     """The plain arrays the kernels take for a ShadowMap: (views, views_inv, proj, ltype, position)."""
-    from .buffers import LIGHT_TYPE_CODES
-
     views = np.ascontiguousarray(sm.light_view, dtype=np.float64)
     views_inv = np.ascontiguousarray(np.linalg.inv(views))
     proj = np.ascontiguousarray(sm.light_proj, dtype=np.float64)

@@ -60,7 +60,7 @@ from typing import Optional, Tuple
 
 import numpy as np
 
-from .errors import ParameterError
+from ..vocab.errors import ParameterError
 
 __all__ = ["RayCaster", "DEFAULT_CHUNK", "embree_available"]
 

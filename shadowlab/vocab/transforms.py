@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .constants import CUBE_FACE_NAMES  # noqa: F401  (the face order of CUBE_FACE_AXES)
 from .errors import SceneError
 
 # Two directions closer than this (|sin| of the angle between them) count as parallel.
@@ -24,7 +25,6 @@ CUBE_FACE_AXES = (
     ((0.0, 0.0, 1.0), (0.0, -1.0, 0.0)),
     ((0.0, 0.0, -1.0), (0.0, -1.0, 0.0)),
 )
-CUBE_FACE_NAMES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
 
 
 def look_at_basis(eye, target, up):

@@ -46,7 +46,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .errors import ParameterError
+from ..vocab.errors import ParameterError
 from .raytrace import RayCaster
 from .reference import RAY_OFFSET_REL, REFERENCE_CHUNK_RAYS, _chunk_targets, _has_extent, _light_params
 

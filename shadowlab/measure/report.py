@@ -49,8 +49,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from . import metrics
-from .errors import ParameterError, closest
-from .techniques import TECHNIQUE_PARAMS, check_params, visibility
+from ..vocab.errors import ParameterError, closest
+from ..core.techniques import TECHNIQUE_PARAMS, check_params, visibility
+from ..core.buffers import render_gbuffer, render_shadow_map
+from .raytrace import RayCaster
+from .reference import reference_visibility
+from ..core.scene import describe_camera, describe_light
+from ..core.files import atomic_write_bytes
+from ..core.shading import shade, to_srgb8
+from ..core.files import atomic_write_bytes, prepare_out_dir, save_json, save_npy
 
 HARD_TECHNIQUES = ("hard", "bias", "second_depth")
 SOFT_TECHNIQUES = ("pcf", "pcss", "vsm", "esm")
@@ -228,9 +235,6 @@ def run_compare(scene, runs, samples: int = 256, seed: int = 0, progress: bool =
     """
     import warnings
 
-    from .buffers import render_gbuffer, render_shadow_map
-    from .raytrace import RayCaster
-    from .reference import reference_visibility
 
     timings = {}
     t0 = time.perf_counter()
@@ -296,7 +300,6 @@ def run_compare(scene, runs, samples: int = 256, seed: int = 0, progress: bool =
 
 def report_dict(res) -> dict:
     """The JSON-able part of a :func:`run_compare` result (report.json)."""
-    from .scene import describe_camera, describe_light
 
     scene = res["scene"]
     ck = res["contact_kwargs"]
@@ -442,7 +445,6 @@ def _figure():
 def _save_fig(fig, path):
     import io
 
-    from .outputs import atomic_write_bytes
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
@@ -451,7 +453,6 @@ def _save_fig(fig, path):
 
 def contact_sheet(res, runs, path, title):
     """Shaded images (top) and vis - reference heat maps (bottom) of the references and ``runs``."""
-    from .shading import shade, to_srgb8
 
     plt = _figure()
     scene, gb = res["scene"], res["gb"]
@@ -598,7 +599,6 @@ def plot_error_vs_samples(res, path):
 
 def write_compare(out_dir, res) -> list:
     """Write every file of ``shadowlab compare`` (module docstring) into ``out_dir``; returns names."""
-    from .outputs import atomic_write_bytes, prepare_out_dir, save_json, save_npy
 
     out = prepare_out_dir(out_dir)
     names = []

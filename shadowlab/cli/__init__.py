@@ -10,26 +10,16 @@ import json
 import sys
 import time
 
-from .errors import ParameterError, ShadowlabError
+from ..vocab.errors import ShadowlabError
+from . import bench, measure, oracle
+from .common import apply_threads, parse_set
+from ..pipeline import render, write_render
+from ..core.scene import load_scene
+from ..demo import demo_scene
+from ..warmup import warmup
+from ..vocab.constants import __version__
 
 EXIT_BAD_INPUT = 2
-
-
-def parse_set(items) -> dict:
-    """``--set key=value`` pairs; values are JSON literals where they parse, else strings."""
-    out = {}
-    for item in items or []:
-        if "=" not in item:
-            raise ParameterError(f"--set expects key=value, got '{item}'")
-        key, value = item.split("=", 1)
-        key = key.strip()
-        if not key:
-            raise ParameterError(f"--set expects key=value, got '{item}'")
-        try:
-            out[key] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key] = value
-    return out
 
 
 def _add_render_args(p, scene_required=True):
@@ -40,15 +30,6 @@ def _add_render_args(p, scene_required=True):
     p.add_argument("--threads", type=int, help="Numba threads (default: all cores)")
 
 
-def _apply_threads(args):
-    if getattr(args, "threads", None) is not None:
-        import numba
-
-        if not 1 <= args.threads <= numba.config.NUMBA_NUM_THREADS:
-            raise ParameterError(f"--threads must be in [1, {numba.config.NUMBA_NUM_THREADS}], got {args.threads}")
-        numba.set_num_threads(args.threads)
-
-
 def _summary(out_dir, info):
     t = info["timings"]
     print(f"{info['technique']}: light pass {t['light_pass_s'] * 1e3:.1f} ms, camera pass "
@@ -56,10 +37,8 @@ def _summary(out_dir, info):
 
 
 def cmd_render(args):
-    from .pipeline import render, write_render
-    from .scene import load_scene
 
-    _apply_threads(args)
+    apply_threads(args)
     scene = load_scene(args.scene)
     sm, gb, vis, image, info = render(scene, args.technique, parse_set(args.set))
     write_render(args.out, scene, sm, gb, vis, image, info, pictures=args.pictures)
@@ -68,10 +47,8 @@ def cmd_render(args):
 
 
 def cmd_demo(args):
-    from .demo import demo_scene
-    from .pipeline import render, write_render
 
-    _apply_threads(args)
+    apply_threads(args)
     scene = demo_scene()
     sm, gb, vis, image, info = render(scene, args.technique, parse_set(args.set))
     write_render(args.out, scene, sm, gb, vis, image, info, pictures=True)
@@ -80,7 +57,6 @@ def cmd_demo(args):
 
 
 def cmd_warmup(args):
-    from .warmup import warmup
 
     print(f"kernels ready in {warmup():.1f} s")
     return 0
@@ -90,7 +66,6 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="shadowlab", description="Study real-time shadow mapping on a CPU "
                                      "rasterizer, against ray-traced ground truth.")
     parser.add_argument("--debug", action="store_true", help="show full tracebacks")
-    from . import __version__
 
     parser.add_argument("--version", action="version", version=f"shadowlab {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -109,32 +84,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("warmup", help="compile every kernel now (or load them from Numba's cache)")
     p.set_defaults(func=cmd_warmup)
 
-    for register in _EXTRA_COMMANDS:
+    for register in (measure.register, bench.register, oracle.register):
         register(sub)
     return parser
 
 
-# Modules that add subcommands: each has ``register(subparsers)``.
-COMMAND_MODULES = ("shadowlab.cli_measure", "shadowlab.cli_bench", "shadowlab.cli_oracle")
-_EXTRA_COMMANDS = []
-
-
-def _register_optional():
-    import importlib
-
-    _EXTRA_COMMANDS.clear()
-    for module in COMMAND_MODULES:
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:
-                raise
-            continue
-        _EXTRA_COMMANDS.append(mod.register)
-
-
 def main(argv=None) -> int:
-    _register_optional()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
@@ -154,8 +109,3 @@ def main(argv=None) -> int:
 
 def _one_line(exc) -> str:
     return " ".join(str(exc).split())
-
-
-if __name__ == "__main__":  # pragma: no cover
-    t0 = time.perf_counter()
-    sys.exit(main())

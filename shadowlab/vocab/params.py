@@ -1,0 +1,174 @@
+"""Technique parameters: the one table of names, defaults, units and ranges, and its checks.
+
+``TECHNIQUE_PARAMS[technique][name]`` is a :class:`Param`. Depth units: "window" parameters
+are in window depth [0, 1] of the light's projection; "world" in world units; "texels" in
+shadow-map texels. The docs' parameter tables are generated from this table.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .constants import MAX_KERNEL_SIDE, MAX_SEED, MAX_TAPS
+from .errors import ParameterError, closest
+
+
+class ShadowlabWarning(UserWarning):
+    """A technique's assumption does not hold for this scene (the result is still computed)."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One technique parameter: default, unit, documentation and the accepted range or choices."""
+
+    default: object
+    unit: str
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    choices: tuple | None = None
+    odd: bool = False
+    integer: bool = False
+    boolean: bool = False
+
+
+BIAS_PARAMS = {
+    "constant_bias": Param(0.0, "window depth", "constant depth bias subtracted from the receiver", lo=0.0),
+    "slope_bias": Param(0.0, "window depth", "slope-scaled bias: times (1 - n.l) or tan(theta), see slope_mode", lo=0.0),
+    "slope_mode": Param("one_minus_ndotl", "-", "'one_minus_ndotl': max(slope*(1-n.l), constant); "
+                        "'tan': constant + slope*tan(theta)", choices=("one_minus_ndotl", "tan")),
+    "max_bias": Param(0.01, "window depth", "upper clamp of the total bias", lo=0.0),
+    "normal_offset": Param(0.0, "texels", "move the lookup point along the geometric normal by this many "
+                           "texels' world size at the receiver", lo=0.0),
+}
+PATTERN_PARAMS = {
+    "samples": Param(16, "taps", "number of taps of a 'poisson' or 'vogel' kernel", lo=1, hi=MAX_TAPS, integer=True),
+    "rotate": Param(True, "-", "rotate the tap pattern per pixel by a hash of the pixel (deterministic)", boolean=True),
+    "seed": Param(0, "-", "seed of the per-pixel rotation hash", lo=0, hi=MAX_SEED, integer=True),
+}
+
+TECHNIQUE_PARAMS = {
+    "hard": {},
+    "bias": dict(BIAS_PARAMS, constant_bias=Param(0.0005, "window depth", BIAS_PARAMS["constant_bias"].doc, lo=0.0),
+                 slope_bias=Param(0.002, "window depth", BIAS_PARAMS["slope_bias"].doc, lo=0.0)),
+    "second_depth": {
+        "variant": Param("midpoint", "-", "'midpoint' (Woo: compare with the mean of the first and second "
+                         "depths) or 'second' (Wang & Molnar: compare with the second depth)",
+                         choices=("midpoint", "second")),
+        "constant_bias": BIAS_PARAMS["constant_bias"],
+    },
+    "pcf": dict(BIAS_PARAMS, **{
+        "kernel": Param("box", "-", "'box' (N x N texels), 'poisson', 'vogel' (disk taps) or 'bilinear' "
+                        "(2 x 2 weighted, as GPU hardware PCF)", choices=("box", "poisson", "vogel", "bilinear")),
+        "size": Param(3, "texels", "side N of the box kernel (odd)", lo=1, hi=MAX_KERNEL_SIDE, integer=True, odd=True),
+        "radius": Param(1.5, "texels", "radius of a 'poisson' or 'vogel' kernel", lo=0.0),
+        "receiver_plane": Param(True, "-", "compare each tap with the receiver's tangent plane "
+                                "(receiver-plane depth bias), so wide kernels do not shadow sloped receivers",
+                                boolean=True),
+        "constant_bias": Param(0.0005, "window depth", BIAS_PARAMS["constant_bias"].doc, lo=0.0),
+        "slope_bias": Param(0.002, "window depth", BIAS_PARAMS["slope_bias"].doc, lo=0.0),
+    }, **PATTERN_PARAMS),
+    "pcss": {
+        "light_size": Param(None, "world / degrees", "area light width (spot, world units), diameter "
+                            "(point) or angular width in degrees (directional); default: the scene's", lo=0.0),
+        "blocker_samples": Param(16, "taps", "blocker-search taps", lo=1, hi=MAX_TAPS, integer=True),
+        "filter_samples": Param(16, "taps", "filtering taps", lo=1, hi=MAX_TAPS, integer=True),
+        "search": Param("similar_triangles", "-", "blocker-search region: 'similar_triangles' from the "
+                        "light size and receiver depth, or 'fixed' (search_radius)",
+                        choices=("similar_triangles", "fixed")),
+        "search_radius": Param(8.0, "texels", "half width of the 'fixed' search region", lo=0.0, lo_open=True),
+        "max_search_radius": Param(256.0, "texels", "clamp of the search half width", lo=0.0, lo_open=True),
+        "max_filter_radius": Param(256.0, "texels", "clamp of the filter half width", lo=0.0, lo_open=True),
+        "blocker_bias": Param(0.0, "world", "linear-depth bias of the blocker test", lo=0.0),
+        "receiver_plane": Param(True, "-", "receiver-plane depth bias in search and filter", boolean=True),
+        "normal_offset": Param(1.0, "texels", BIAS_PARAMS["normal_offset"].doc, lo=0.0),
+        "linear_bias": Param(0.0, "world", "linear-depth bias of the filter comparisons", lo=0.0),
+        "rotate": PATTERN_PARAMS["rotate"],
+        "seed": PATTERN_PARAMS["seed"],
+    },
+    "vsm": {
+        "blur": Param(5, "texels", "width of the separable prefilter (odd; 1 = none)", lo=1, hi=MAX_KERNEL_SIDE,
+                      integer=True, odd=True),
+        "filter": Param("box", "-", "prefilter shape", choices=("box", "gaussian")),
+        "min_variance": Param(1e-6, "normalised depth^2", "variance floor against numerical acne", lo=0.0),
+        "light_bleed_reduction": Param(0.2, "-", "cut the Chebyshev tail: p' = clamp((p - a)/(1 - a))",
+                                       lo=0.0, hi=0.999),
+    },
+    "esm": {
+        "blur": Param(5, "texels", "width of the separable prefilter (odd; 1 = none)", lo=1, hi=MAX_KERNEL_SIDE,
+                      integer=True, odd=True),
+        "filter": Param("box", "-", "prefilter shape", choices=("box", "gaussian")),
+        "exponent": Param(80.0, "1 / normalised depth", "ESM sharpness c in exp(-c (d - z))", lo=0.0, lo_open=True,
+                          hi=200.0),
+    },
+}
+
+
+def technique_names():
+    return tuple(TECHNIQUE_PARAMS)
+
+
+def check_params(name: str, params: dict) -> dict:
+    """Validate a technique name and its parameters; returns the full parameter set with defaults."""
+    if name not in TECHNIQUE_PARAMS:
+        raise ParameterError(f"unknown technique '{name}'{closest(name, TECHNIQUE_PARAMS)}; "
+                             f"choose one of {', '.join(TECHNIQUE_PARAMS)}")
+    spec = TECHNIQUE_PARAMS[name]
+    out = {}
+    for key, value in params.items():
+        if key not in spec:
+            known = ", ".join(spec) or "none"
+            raise ParameterError(f"technique '{name}' has no parameter '{key}'{closest(key, spec)}; "
+                                 f"its parameters: {known}")
+        out[key] = _check_value(name, key, spec[key], value)
+    for key, p in spec.items():
+        out.setdefault(key, p.default)
+    return out
+
+
+def _check_value(name, key, p: Param, value):
+    where = f"{name}.{key}"
+    if p.choices is not None:
+        if value not in p.choices:
+            raise ParameterError(f"{where} must be one of {', '.join(p.choices)}, got {value!r}"
+                                 f"{closest(value, p.choices)}")
+        return value
+    if p.boolean:
+        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0"):
+            return value.lower() in ("true", "1")
+        if not isinstance(value, bool):
+            raise ParameterError(f"{where} must be true or false, got {value!r}")
+        return value
+    if value is None and p.default is None:
+        return None
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{where} must be a number ({p.unit}), got {value!r}") from None
+    if isinstance(value, bool) or not math.isfinite(number):
+        raise ParameterError(f"{where} must be a finite number ({p.unit}), got {value!r}")
+    if p.integer:
+        if not number.is_integer():
+            raise ParameterError(f"{where} must be an integer, got {value!r}")
+        number = int(number)
+    if p.lo is not None and (number < p.lo or (p.lo_open and number == p.lo)):
+        raise ParameterError(f"{where} must be {'>' if p.lo_open else '>='} {p.lo} ({p.unit}), got {value!r}")
+    if p.hi is not None and number > p.hi:
+        raise ParameterError(f"{where} must be <= {p.hi} ({p.unit}), got {value!r}")
+    if p.odd and number % 2 != 1:
+        raise ParameterError(f"{where} must be odd, got {value!r}")
+    return number
+
+
+def check_scene_params(params: dict, where: str) -> None:
+    """Validate a scene file's ``params`` table: {technique: {parameter: value}}."""
+    for name, values in params.items():
+        if name not in TECHNIQUE_PARAMS:
+            raise ParameterError(f"{where}: unknown technique '{name}'{closest(name, TECHNIQUE_PARAMS)}")
+        if not isinstance(values, dict):
+            raise ParameterError(f"{where}.{name}: must be a table of parameter -> value")
+        try:
+            check_params(name, values)
+        except ParameterError as exc:
+            raise ParameterError(f"{where}: {exc}") from None
