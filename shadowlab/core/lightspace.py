@@ -9,15 +9,37 @@ P goes to the face of the major axis of P - light, ties resolved towards the low
 A lookup outside a spot or directional map is "outside": lit, and not a blocker. A point
 light's lookup that leaves a face continues on the neighbouring face (the texel position
 becomes a direction, which selects the face it falls in), so filters cross cube edges.
+
+Every lookup takes the light as one :class:`LightSpace` record (``light_space(sm)``).
 """
 from __future__ import annotations
 
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
 from ..vocab.constants import DIRECTIONAL, LIGHT_TYPE_CODES, POINT
 
+
+class LightSpace(NamedTuple):
+    """The light as the kernels see it (a Numba record; build it with :func:`light_space`).
+
+    view_from_world: (F, 4, 4) float64 per face; world_from_view its inverse;
+    clip_from_view: (4, 4) float64; ltype: SPOT, DIRECTIONAL or POINT; position: (3,) world;
+    resolution: map side in texels; texel_factor: world width of a texel (at unit distance
+    for perspective lights: multiply by the linear depth); near, far: the light's planes.
+    """
+
+    view_from_world: np.ndarray
+    world_from_view: np.ndarray
+    clip_from_view: np.ndarray
+    ltype: int
+    position: np.ndarray
+    resolution: int
+    texel_factor: float
+    near: float
+    far: float
 
 
 @njit(cache=True, inline="always")
@@ -40,29 +62,30 @@ def cube_face_of(dx, dy, dz):
 
 
 @njit(cache=True, inline="always")
-def face_of_point(ltype, light_pos, x, y, z):
+def face_of_point(light, x, y, z):
     """The shadow-map face that sees world point (x, y, z)."""
-    if ltype != POINT:
+    if light.ltype != POINT:
         return 0
-    return cube_face_of(x - light_pos[0], y - light_pos[1], z - light_pos[2])
+    return cube_face_of(x - light.position[0], y - light.position[1], z - light.position[2])
 
 
 @njit(cache=True, inline="always")
-def project_in_face(views, proj, face, resolution, x, y, z):
+def project_in_face(light, face, x, y, z):
     """(u, v, window depth, linear depth, ok) of world point (x, y, z) in ``face``.
 
     ok is False when the point is not in front of the face's camera. Linear depth is the
     distance along the face's view axis (-z_view) in world units.
     """
-    vx, vy, vz = transform_point(views[face], x, y, z)
+    proj = light.clip_from_view
+    vx, vy, vz = transform_point(light.view_from_world[face], x, y, z)
     cx = proj[0, 0] * vx + proj[0, 1] * vy + proj[0, 2] * vz + proj[0, 3]
     cy = proj[1, 0] * vx + proj[1, 1] * vy + proj[1, 2] * vz + proj[1, 3]
     cz = proj[2, 0] * vx + proj[2, 1] * vy + proj[2, 2] * vz + proj[2, 3]
     cw = proj[3, 0] * vx + proj[3, 1] * vy + proj[3, 2] * vz + proj[3, 3]
     if cw <= 0.0:
         return 0.0, 0.0, 0.0, -vz, False
-    u = (cx / cw + 1.0) * 0.5 * resolution
-    v = (1.0 - cy / cw) * 0.5 * resolution
+    u = (cx / cw + 1.0) * 0.5 * light.resolution
+    v = (1.0 - cy / cw) * 0.5 * light.resolution
     return u, v, 0.5 * cz / cw + 0.5, -vz, True
 
 
@@ -73,12 +96,13 @@ def in_depth_range(depth):
 
 
 @njit(cache=True)
-def texel_ray(views_inv, proj, ltype, face, resolution, u, v):
+def texel_ray(light, face, u, v):
     """World-space ray (origin, direction) of the light through map position (u, v) of ``face``."""
+    proj, resolution = light.clip_from_view, light.resolution
     x_ndc = 2.0 * u / resolution - 1.0
     y_ndc = 1.0 - 2.0 * v / resolution
-    m = views_inv[face]
-    if ltype == DIRECTIONAL:
+    m = light.world_from_view[face]
+    if light.ltype == DIRECTIONAL:
         # glOrtho: view-space x = (x_ndc - m03) / m00; rays run along -Z of view space.
         vx = (x_ndc - proj[0, 3]) / proj[0, 0]
         vy = (y_ndc - proj[1, 3]) / proj[1, 1]
@@ -94,18 +118,19 @@ def texel_ray(views_inv, proj, ltype, face, resolution, u, v):
 
 
 @njit(cache=True)
-def resolve_texel(views, views_inv, proj, ltype, face, resolution, u, v):
+def resolve_texel(light, face, u, v):
     """(face, row, col, ok) of the texel containing map position (u, v) of ``face``.
 
     Off the map: not ok for spot/directional lights; the neighbouring face for point lights.
     """
+    resolution, proj = light.resolution, light.clip_from_view
     if 0.0 <= u < resolution and 0.0 <= v < resolution:
         return face, int(v), int(u), True
-    if ltype != POINT:
+    if light.ltype != POINT:
         return face, 0, 0, False
-    ox, oy, oz, dx, dy, dz = texel_ray(views_inv, proj, ltype, face, resolution, u, v)
+    ox, oy, oz, dx, dy, dz = texel_ray(light, face, u, v)
     new_face = cube_face_of(dx, dy, dz)
-    m = views[new_face]
+    m = light.view_from_world[new_face]
     vx = m[0, 0] * dx + m[0, 1] * dy + m[0, 2] * dz
     vy = m[1, 0] * dx + m[1, 1] * dy + m[1, 2] * dz
     vz = m[2, 0] * dx + m[2, 1] * dy + m[2, 2] * dz
@@ -117,11 +142,11 @@ def resolve_texel(views, views_inv, proj, ltype, face, resolution, u, v):
 
 
 @njit(cache=True, inline="always")
-def locate_texel(views, views_inv, proj, ltype, face, resolution, u, v):
+def locate_texel(light, face, u, v):
     """``resolve_texel`` with the common case (on the face) inlined into the caller's loop."""
-    if 0.0 <= u < resolution and 0.0 <= v < resolution:
+    if 0.0 <= u < light.resolution and 0.0 <= v < light.resolution:
         return face, int(v), int(u), True
-    return resolve_texel(views, views_inv, proj, ltype, face, resolution, u, v)
+    return resolve_texel(light, face, u, v)
 
 
 @njit(cache=True)
@@ -137,30 +162,32 @@ def plane_depth_along_ray(px, py, pz, nx, ny, nz, ox, oy, oz, dx, dy, dz):
 
 
 @njit(cache=True)
-def receiver_depth_at_tap(views, views_inv, proj, ltype, resolution, face, u, v, tap_face,
-                          px, py, pz, nx, ny, nz, use_plane, linear):
+def receiver_depth_at_tap(light, face, u, v, tap_face, p, n, use_plane, linear):
     """Depth of the receiver to compare at a filter tap landing in ``tap_face``.
 
     Without ``use_plane``: the receiver point's own depth in ``tap_face``. With it (the
     receiver-plane depth bias): the depth where the tap's light ray meets the receiver's
     tangent plane, so a sloped receiver does not shadow itself inside a wide filter.
+    ``p`` and ``n`` are the receiver's world point and unit normal as (x, y, z) tuples.
     Returns window depth, or linear depth when ``linear``; NaN when not comparable.
     """
-    qx, qy, qz = px, py, pz
+    qx, qy, qz = p
     if use_plane:
-        ox, oy, oz, dx, dy, dz = texel_ray(views_inv, proj, ltype, face, resolution, u, v)
-        hx, hy, hz, ok = plane_depth_along_ray(px, py, pz, nx, ny, nz, ox, oy, oz, dx, dy, dz)
+        ox, oy, oz, dx, dy, dz = texel_ray(light, face, u, v)
+        hx, hy, hz, ok = plane_depth_along_ray(p[0], p[1], p[2], n[0], n[1], n[2], ox, oy, oz, dx, dy, dz)
         if ok:
             qx, qy, qz = hx, hy, hz
-    tu, tv, depth, lin, ok = project_in_face(views, proj, tap_face, resolution, qx, qy, qz)
+    tu, tv, depth, lin, ok = project_in_face(light, tap_face, qx, qy, qz)
     if not ok:
         return np.nan
     return lin if linear else depth
 
 
-def light_arrays(sm):
-    """The plain arrays the kernels take for a ShadowMap: (views, views_inv, proj, ltype, position)."""
+def light_space(sm) -> LightSpace:
+    """The :class:`LightSpace` record of a ShadowMap: what every technique kernel reads of the light."""
     views = np.ascontiguousarray(sm.light_view, dtype=np.float64)
-    views_inv = np.ascontiguousarray(np.linalg.inv(views))
-    proj = np.ascontiguousarray(sm.light_proj, dtype=np.float64)
-    return views, views_inv, proj, LIGHT_TYPE_CODES[sm.light_type], np.asarray(sm.position, dtype=np.float64)
+    return LightSpace(view_from_world=views, world_from_view=np.ascontiguousarray(np.linalg.inv(views)),
+                      clip_from_view=np.ascontiguousarray(sm.light_proj, dtype=np.float64),
+                      ltype=LIGHT_TYPE_CODES[sm.light_type], position=np.asarray(sm.position, dtype=np.float64),
+                      resolution=int(sm.resolution), texel_factor=float(sm.texel_world_size), near=float(sm.near),
+                      far=float(sm.far))

@@ -80,7 +80,7 @@ def pixel_hash_vectors() -> list:
 
 
 PIXEL_HASH_GLSL = """\
-// shadowlab.lightspace.pixel_hash: PCG output function of the pixel, in [0, 1).
+// shadowlab.vocab.patterns.pixel_hash: PCG output function of the pixel, in [0, 1).
 // All arithmetic on 32-bit unsigned integers (wrapping); shadowlab divides in float64.
 double pixel_hash(uint row, uint col, uint seed) {
     uint state = (row * 73856093u) ^ (col * 19349663u) ^ (seed * 83492791u);

@@ -1,0 +1,166 @@
+"""Depth-comparison techniques: hard, bias and percentage-closer filtering, in one kernel.
+
+A receiver is lit at a tap when ``receiver_depth - bias <= stored_depth`` (window depth).
+``hard`` is one comparison without bias; ``bias`` adds constant, slope-scaled and
+normal-offset bias; ``pcf`` averages comparisons over a box, disk or 2 x 2 bilinear kernel,
+optionally against the receiver's tangent plane (receiver-plane depth bias).
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+from ...vocab.constants import KERNEL_CODES
+from ...vocab.patterns import pixel_hash, poisson_disk, vogel_disk
+from ..lightspace import light_space, receiver_depth_at_tap, resolve_texel
+from .receiver import (BiasSettings, bilinear_blend, bilinear_footprint, plane_gradient, receiver_at,
+                       receiver_bias, surfaces)
+
+
+class ComparisonSettings(NamedTuple):
+    """kernel: a KERNEL_CODES value; size: box side (odd); rotate/seed: per-pixel rotation of
+    disk taps; use_plane: compare with the receiver's tangent plane."""
+
+    kernel: int
+    size: int
+    rotate: bool
+    seed: int
+    use_plane: bool
+
+
+@njit(cache=True)
+def _compare_off_face(depth_map, light, r, u, v, bias, use_plane):
+    """``_compare`` for a tap off the receiver's face: lit off a spot/directional map, the
+    neighbouring face of a cube map (with the receiver's depth in that face)."""
+    tap_face, row, col, ok = resolve_texel(light, r.face, u, v)
+    if not ok:
+        return 1.0
+    d = receiver_depth_at_tap(light, r.face, u, v, tap_face, r.q, r.n, use_plane, False)
+    if d != d:  # NaN: not comparable in that face
+        return 1.0
+    return 1.0 if min(d, 1.0) - bias <= depth_map[tap_face, row, col] else 0.0
+
+
+@njit(cache=True, inline="always")
+def _compare(depth_map, light, r, u, v, bias, use_plane, ddu, ddv):
+    """1.0 if receiver ``r`` is lit at map position (u, v), judged by the texel there.
+
+    With ``use_plane`` the receiver's depth at the tap follows its tangent plane: window depth
+    is affine in (u, v), with gradient (ddu, ddv) per texel from (r.u, r.v); it is taken at
+    the centre of the tap's texel, where the stored depth was sampled.
+    """
+    if 0.0 <= u < light.resolution and 0.0 <= v < light.resolution:
+        # The tangent plane extrapolated past the far plane must not be shadowed by empty
+        # texels (depth 1.0): the receiver's depth at a tap is at most 1.
+        d = min(r.depth + (math.floor(u) + 0.5 - r.u) * ddu + (math.floor(v) + 0.5 - r.v) * ddv, 1.0) \
+            if use_plane else r.depth
+        return 1.0 if d - bias <= depth_map[r.face, int(v), int(u)] else 0.0
+    return _compare_off_face(depth_map, light, r, u, v, bias, use_plane)
+
+
+@njit(cache=True, inline="always")
+def _box(depth_map, light, r, bias, use_plane, ddu, ddv, half):
+    """Mean of the (2 half + 1)^2 comparisons centred on the receiver's texel (the lecture's PCF)."""
+    cu = math.floor(r.u) + 0.5
+    cv = math.floor(r.v) + 0.5
+    iu, iv = int(cu), int(cv)
+    resolution = light.resolution
+    acc = 0.0
+    if half <= iu < resolution - half and half <= iv < resolution - half:
+        # The whole window is on the face: plain loops over rows of texels (the same
+        # arithmetic as _compare, without its per-tap bounds checks).
+        for j in range(-half, half + 1):
+            dv_term = (cv + j - r.v) * ddv if use_plane else 0.0
+            for i in range(-half, half + 1):
+                dt = min(r.depth + (cu + i - r.u) * ddu + dv_term, 1.0) if use_plane else r.depth
+                acc += 1.0 if dt - bias <= depth_map[r.face, iv + j, iu + i] else 0.0
+    else:
+        for j in range(-half, half + 1):
+            for i in range(-half, half + 1):
+                acc += _compare(depth_map, light, r, cu + i, cv + j, bias, use_plane, ddu, ddv)
+    side = 2 * half + 1
+    return acc / (side * side)
+
+
+@njit(cache=True, parallel=True)
+def _comparison_kernel(surf, light, depth_map, taps, settings, bias_settings, out):
+    """Visibility of every pixel by depth comparisons (ComparisonSettings, BiasSettings) into ``out``."""
+    height, width = surf.mask.shape
+    use_plane = settings.use_plane
+    for row in prange(height):
+        for col in range(width):
+            r = receiver_at(surf, light, row, col, bias_settings.normal_offset)
+            if not r.inside:
+                out[row, col] = 1.0  # background or outside the light frustum: lit
+                continue
+            bias = receiver_bias(light, r, bias_settings)
+            ddu, ddv = 0.0, 0.0
+            if use_plane:
+                ddu, ddv = plane_gradient(light, r, False)
+            if settings.kernel == 0:
+                vis = _compare(depth_map, light, r, r.u, r.v, bias, use_plane, ddu, ddv)
+            elif settings.kernel == 1:
+                vis = _box(depth_map, light, r, bias, use_plane, ddu, ddv, (settings.size - 1) // 2)
+            elif settings.kernel == 4:
+                # GPU hardware PCF: the four nearest texel centres, bilinearly weighted.
+                iu, iv, fu, fv = bilinear_footprint(r.u, r.v)
+                vis = bilinear_blend(_compare(depth_map, light, r, iu + 0.5, iv + 0.5, bias, use_plane, ddu, ddv),
+                                     _compare(depth_map, light, r, iu + 1.5, iv + 0.5, bias, use_plane, ddu, ddv),
+                                     _compare(depth_map, light, r, iu + 0.5, iv + 1.5, bias, use_plane, ddu, ddv),
+                                     _compare(depth_map, light, r, iu + 1.5, iv + 1.5, bias, use_plane, ddu, ddv),
+                                     fu, fv)
+            else:
+                angle = 2.0 * math.pi * pixel_hash(row, col, settings.seed) if settings.rotate else 0.0
+                ca, sa = math.cos(angle), math.sin(angle)
+                acc = 0.0
+                for k in range(taps.shape[0]):
+                    tu = taps[k, 0] * ca - taps[k, 1] * sa
+                    tv = taps[k, 0] * sa + taps[k, 1] * ca
+                    acc += _compare(depth_map, light, r, r.u + tu, r.v + tv, bias, use_plane, ddu, ddv)
+                vis = acc / taps.shape[0]
+            out[row, col] = vis
+
+
+def comparison_visibility(gb, sm, kernel="single", size=1, taps=None, rotate=False, seed=0, constant_bias=0.0,
+                          slope_bias=0.0, slope_mode="one_minus_ndotl", max_bias=0.01, normal_offset=0.0,
+                          receiver_plane=False) -> np.ndarray:
+    """(H, W) float32 visibility by depth comparisons; ``kernel`` one of KERNEL_CODES, ``taps``
+    (N, 2) texel offsets for the disk kernels; bias parameters as TECHNIQUE_PARAMS['bias']."""
+    out = np.empty(gb.mask.shape, dtype=np.float32)
+    taps = np.zeros((1, 2)) if taps is None else np.ascontiguousarray(taps, dtype=np.float64)
+    bias = BiasSettings(float(constant_bias), float(slope_bias), slope_mode == "tan", float(max_bias),
+                        float(normal_offset))
+    settings = ComparisonSettings(KERNEL_CODES[kernel], int(size), bool(rotate), int(seed), bool(receiver_plane))
+    _comparison_kernel(surfaces(gb), light_space(sm), sm.depth, taps, settings, bias, out)
+    return out
+
+
+def hard(gb, sm):
+    """The plain two-pass shadow test of the lecture: lit iff receiver depth <= stored depth (no bias)."""
+    return comparison_visibility(gb, sm, "single")
+
+
+def bias(gb, sm, constant_bias, slope_bias, slope_mode, max_bias, normal_offset):
+    """Hard shadows with constant, slope-scaled and normal-offset bias (combinable)."""
+    return comparison_visibility(gb, sm, "single", constant_bias=constant_bias, slope_bias=slope_bias,
+                                 slope_mode=slope_mode, max_bias=max_bias, normal_offset=normal_offset)
+
+
+def pcf(gb, sm, kernel, size, radius, samples, rotate, seed, receiver_plane, constant_bias, slope_bias,
+        slope_mode, max_bias, normal_offset):
+    """Percentage-closer filtering: the mean of the depth *comparisons* over a kernel of texels."""
+    taps = None
+    if kernel == "poisson":
+        taps = poisson_disk(samples, radius)
+    elif kernel == "vogel":
+        taps = vogel_disk(samples, radius)
+    if kernel in ("poisson", "vogel") and radius == 0:
+        kernel = "single"
+    if kernel == "box" and size == 1:
+        kernel = "single"
+    return comparison_visibility(gb, sm, kernel, size=size, taps=taps, rotate=rotate, seed=seed,
+                                 constant_bias=constant_bias, slope_bias=slope_bias, slope_mode=slope_mode,
+                                 max_bias=max_bias, normal_offset=normal_offset, receiver_plane=receiver_plane)

@@ -1,0 +1,157 @@
+"""Filterable shadow maps: VSM (Chebyshev bound on blurred depth moments) and ESM (blurred exp(c z)).
+
+The map's linear depth is normalised to t = (z - near) / (far - near) in [0, 1] (empty
+texels 1), warped (z, z^2 for VSM; exp(c (z - 1)) for ESM), blurred by a separable box or
+Gaussian prefilter, and fetched bilinearly at the receiver.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+from ..lightspace import light_space, locate_texel
+from .receiver import bilinear_blend, bilinear_footprint, footprint_corner, footprint_on_face, receiver_at, surfaces
+
+VSM, ESM = 0, 1
+
+
+class FilterableSettings(NamedTuple):
+    """method: VSM or ESM; min_variance (normalised depth^2) and bleed (light-bleed reduction
+    in [0, 1)) of VSM; exponent c of ESM."""
+
+    method: int
+    min_variance: float
+    bleed: float
+    exponent: float
+
+
+@njit(cache=True, parallel=True)
+def _blur_axis(src, dst, weights, axis):
+    """Separable 1D filter of every face along ``axis`` (2 = columns, 1 = rows), edge-clamped.
+
+    Both passes walk memory contiguously: along a row for axis 2; for axis 1, whole source
+    rows are weighted into each destination row.
+    """
+    faces, n, _ = src.shape
+    half = weights.shape[0] // 2
+    for fi in prange(faces * n):
+        f, i = fi // n, fi % n
+        if axis == 2:
+            for j in range(n):
+                acc = 0.0
+                for k in range(weights.shape[0]):
+                    acc += weights[k] * src[f, i, min(max(j + k - half, 0), n - 1)]
+                dst[f, i, j] = acc
+        else:
+            for j in range(n):
+                dst[f, i, j] = 0.0
+            for k in range(weights.shape[0]):
+                o = min(max(i + k - half, 0), n - 1)
+                w = weights[k]
+                for j in range(n):
+                    dst[f, i, j] += w * src[f, o, j]
+
+
+def prefilter(maps: np.ndarray, width: int, shape: str) -> np.ndarray:
+    """Blur (F, R, R) maps with a separable box or Gaussian (sigma = width / 6) of odd ``width``."""
+    if width <= 1:
+        return maps.astype(np.float64)
+    k = np.arange(width) - width // 2
+    weights = np.ones(width) if shape == "box" else np.exp(-0.5 * (k / (width / 6.0)) ** 2)
+    weights = weights / weights.sum()
+    src = np.ascontiguousarray(maps, dtype=np.float64)
+    tmp = np.empty_like(src)
+    out = np.empty_like(src)
+    _blur_axis(src, tmp, weights, 2)
+    _blur_axis(tmp, out, weights, 1)
+    return out
+
+
+def normalized_depth(sm) -> np.ndarray:
+    """Linear light depth mapped to [0, 1] by (z - near) / (far - near); empty texels = 1."""
+    z = (sm.linear_depth.astype(np.float64) - sm.near) / (sm.far - sm.near)
+    return np.where(np.isfinite(z), np.clip(z, 0.0, 1.0), 1.0)
+
+
+@njit(cache=True)
+def _bilinear_across_faces(maps, light, face, iu, iv, fu, fv, channel):
+    """Bilinear fetch of a footprint that leaves the face: edge-clamped off a spot/directional
+    map, continued on the neighbouring face of a cube map."""
+    acc = 0.0
+    total = 0.0
+    resolution = light.resolution
+    for corner in range(4):
+        cu, cv, w = footprint_corner(corner, iu, iv, fu, fv)
+        f, r, c, ok = locate_texel(light, face, cu, cv)
+        if not ok:
+            # Off a spot/directional map: clamp to the edge texel.
+            f, r, c = face, min(max(int(cv), 0), resolution - 1), min(max(int(cu), 0), resolution - 1)
+        acc += w * maps[channel, f, r, c]
+        total += w
+    return acc / total
+
+
+@njit(cache=True, inline="always")
+def _bilinear(maps, light, face, u, v, channel):
+    """Bilinear fetch of channel ``channel`` of (C, F, R, R) maps at map position (u, v)."""
+    iu, iv, fu, fv = bilinear_footprint(u, v)
+    if footprint_on_face(iu, iv, light.resolution):
+        c0, r0 = int(iu), int(iv)
+        return bilinear_blend(maps[channel, face, r0, c0], maps[channel, face, r0, c0 + 1],
+                              maps[channel, face, r0 + 1, c0], maps[channel, face, r0 + 1, c0 + 1], fu, fv)
+    return _bilinear_across_faces(maps, light, face, iu, iv, fu, fv, channel)
+
+
+@njit(cache=True, parallel=True)
+def _filterable_kernel(surf, light, maps, settings, out):
+    """VSM or ESM visibility of every pixel from the prefiltered (C, F, R, R) ``maps``."""
+    height, width = surf.mask.shape
+    near, far = light.near, light.far
+    for row in prange(height):
+        for col in range(width):
+            r = receiver_at(surf, light, row, col, 0.0)
+            if not r.inside:
+                out[row, col] = 1.0
+                continue
+            t = min(max((r.linear - near) / (far - near), 0.0), 1.0)
+            if settings.method == VSM:
+                mean = _bilinear(maps, light, r.face, r.u, r.v, 0)
+                second = _bilinear(maps, light, r.face, r.u, r.v, 1)
+                if t <= mean:
+                    vis = 1.0
+                else:
+                    variance = max(second - mean * mean, settings.min_variance)
+                    delta = t - mean
+                    p = variance / (variance + delta * delta)
+                    vis = min(max((p - settings.bleed) / (1.0 - settings.bleed), 0.0), 1.0)
+            else:
+                # The map stores exp(c * (z_occ - 1)); vis = exp(c (z_occ - t)) clamped to 1.
+                e = _bilinear(maps, light, r.face, r.u, r.v, 0)
+                vis = min(e * math.exp(settings.exponent * (1.0 - t)), 1.0)
+            out[row, col] = vis
+
+
+def filterable_visibility(gb, sm, maps, settings: FilterableSettings) -> np.ndarray:
+    """(H, W) float32 visibility from prefiltered (C, F, R, R) float64 ``maps``."""
+    out = np.empty(gb.mask.shape, dtype=np.float32)
+    _filterable_kernel(surfaces(gb), light_space(sm), np.ascontiguousarray(maps), settings, out)
+    return out
+
+
+def vsm(gb, sm, blur, filter, min_variance, light_bleed_reduction):
+    """Variance shadow maps: Chebyshev's upper bound on the lit fraction from blurred depth moments."""
+    z = normalized_depth(sm)
+    moments = np.stack([prefilter(z, blur, filter), prefilter(z * z, blur, filter)])
+    return filterable_visibility(gb, sm, moments, FilterableSettings(VSM, float(min_variance),
+                                                                     float(light_bleed_reduction), 0.0))
+
+
+def esm(gb, sm, blur, filter, exponent):
+    """Exponential shadow maps: a blurred exp(c * z) map, visibility exp(-c (d - z)) clamped."""
+    z = normalized_depth(sm)
+    # exp(c (z - 1)) <= 1 stays finite for any exponent; the kernel scales by exp(c (1 - t)).
+    warped = prefilter(np.exp(exponent * (z - 1.0)), blur, filter)
+    return filterable_visibility(gb, sm, warped[None], FilterableSettings(ESM, 0.0, 0.0, float(exponent)))

@@ -1,0 +1,197 @@
+"""The per-pixel steps every technique kernel shares (Numba device functions).
+
+A kernel walks the G-buffer's pixels; for each it takes the *receiver* (the surface point
+seen there, :func:`receiver_at`), the light direction and slope-scaled bias there, the
+receiver plane's depth gradient across the map, and bilinear footprints of map positions.
+Points are (x, y, z) tuples in world space; map positions (u, v) are in texels (centres
+at +0.5, docs/conventions.md); depths are window depth unless named linear.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from ...vocab.constants import DIRECTIONAL, POINT
+from ..lightspace import face_of_point, in_depth_range, project_in_face, transform_point
+
+# A receiver plane whose normal is this close to perpendicular to the light rays (cosine) is
+# edge-on: its depth gradient is unbounded and the receiver-plane bias is not applied.
+EDGE_ON = 1e-9
+
+
+class Surfaces(NamedTuple):
+    """The G-buffer channels a kernel reads: (H, W, 3) float32 world position and geometric
+    normal, and the (H, W) bool coverage mask."""
+
+    position: np.ndarray
+    geometric_normal: np.ndarray
+    mask: np.ndarray
+
+
+class BiasSettings(NamedTuple):
+    """Depth bias of a comparison (window depth) and the normal offset (texels)."""
+
+    constant: float
+    slope: float
+    mode_tan: bool
+    max_bias: float
+    normal_offset: float
+
+
+class Receiver(NamedTuple):
+    """The surface at one pixel, seen from the light.
+
+    inside: False off the coverage mask or outside the light frustum (such pixels are lit).
+    p, n: world point and unit geometric normal; q: the lookup point (p moved along n by the
+    normal offset); face, u, v: where q falls in the map; depth, linear: q's window and
+    linear depth in that face.
+    """
+
+    inside: bool
+    p: tuple
+    n: tuple
+    q: tuple
+    face: int
+    u: float
+    v: float
+    depth: float
+    linear: float
+
+
+def surfaces(gb) -> Surfaces:
+    """The :class:`Surfaces` record of a GBuffer."""
+    return Surfaces(gb.position, gb.geometric_normal, gb.mask)
+
+
+@njit(cache=True, inline="always")
+def light_direction(light, p):
+    """Unit vector from world point ``p`` towards the light."""
+    if light.ltype == DIRECTIONAL:
+        # The directional light shines along the shadow camera's -Z (view axis).
+        m = light.world_from_view
+        return m[0, 0, 2], m[0, 1, 2], m[0, 2, 2]
+    dx, dy, dz = light.position[0] - p[0], light.position[1] - p[1], light.position[2] - p[2]
+    n = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if n == 0.0:
+        return 0.0, 0.0, 1.0
+    return dx / n, dy / n, dz / n
+
+
+@njit(cache=True, inline="always")
+def slope_bias(cos_theta, bias):
+    """Depth bias for a surface whose normal makes angle theta with the light direction."""
+    c = min(max(cos_theta, 0.0), 1.0)
+    if bias.mode_tan:
+        tan_theta = math.sqrt(max(1.0 - c * c, 0.0)) / max(c, 1e-6)
+        total = bias.constant + bias.slope * tan_theta
+    else:
+        total = max(bias.slope * (1.0 - c), bias.constant)
+    return min(total, bias.max_bias)
+
+
+@njit(cache=True, inline="always")
+def receiver_bias(light, r, bias):
+    """The slope-scaled bias of receiver ``r`` (window depth)."""
+    lx, ly, lz = light_direction(light, r.p)
+    return slope_bias(r.n[0] * lx + r.n[1] * ly + r.n[2] * lz, bias)
+
+
+@njit(cache=True)
+def lookup_point(light, normal_offset, x, y, z, nx, ny, nz):
+    """The (normal-offset) lookup point of a receiver: world (qx, qy, qz) and its face."""
+    if normal_offset > 0.0:
+        face = face_of_point(light, x, y, z)
+        u, v, d, lin, ok = project_in_face(light, face, x, y, z)
+        texel = light.texel_factor if light.ltype == DIRECTIONAL else light.texel_factor * max(lin, 0.0)
+        x, y, z = x + nx * normal_offset * texel, y + ny * normal_offset * texel, z + nz * normal_offset * texel
+    return x, y, z, face_of_point(light, x, y, z)
+
+
+@njit(cache=True, inline="always")
+def receiver_at(surf, light, row, col, normal_offset):
+    """The :class:`Receiver` at pixel (row, col); ``normal_offset`` in texels."""
+    x, y, z = np.float64(surf.position[row, col, 0]), np.float64(surf.position[row, col, 1]), \
+        np.float64(surf.position[row, col, 2])
+    nx, ny, nz = np.float64(surf.geometric_normal[row, col, 0]), np.float64(surf.geometric_normal[row, col, 1]), \
+        np.float64(surf.geometric_normal[row, col, 2])
+    if not surf.mask[row, col]:
+        return Receiver(False, (x, y, z), (nx, ny, nz), (x, y, z), 0, 0.0, 0.0, 0.0, 0.0)
+    qx, qy, qz, face = lookup_point(light, normal_offset, x, y, z, nx, ny, nz)
+    u, v, d, lin, ok = project_in_face(light, face, qx, qy, qz)
+    res = light.resolution
+    inside = ok and in_depth_range(d) and (light.ltype == POINT or (0.0 <= u < res and 0.0 <= v < res))
+    return Receiver(inside, (x, y, z), (nx, ny, nz), (qx, qy, qz), face, u, v, d, lin)
+
+
+@njit(cache=True, inline="always")
+def plane_gradient(light, r, linear):
+    """Per-texel change (along u, along v) of receiver ``r``'s tangent-plane depth in the map.
+
+    Across a plane, window depth is affine in (u, v) (and so is 1/linear depth for perspective
+    lights, linear depth for orthographic ones), with the closed-form gradient below: the plane
+    n.X = c in the face's view space, met by the light ray through NDC (x, y). Returns (0, 0)
+    when the plane is seen edge-on. With ``linear``: of 1/linear depth (perspective) or
+    linear depth (orthographic), else of window depth.
+    """
+    nx, ny, nz = r.n
+    m = light.view_from_world[r.face]
+    proj = light.clip_from_view
+    vnx = m[0, 0] * nx + m[0, 1] * ny + m[0, 2] * nz
+    vny = m[1, 0] * nx + m[1, 1] * ny + m[1, 2] * nz
+    vnz = m[2, 0] * nx + m[2, 1] * ny + m[2, 2] * nz
+    to_u = 2.0 / (light.resolution * proj[0, 0])  # d(view x per unit z, or view x) / du
+    to_v = -2.0 / (light.resolution * proj[1, 1])  # rows grow downwards
+    if light.ltype == DIRECTIONAL:
+        if abs(vnz) < EDGE_ON:
+            return 0.0, 0.0
+        # z_view = (c - n_x x - n_y y) / n_z along rays parallel to the view axis.
+        dz_du, dz_dv = -vnx / vnz * to_u, -vny / vnz * to_v
+        if linear:
+            return -dz_du, -dz_dv
+        return 0.5 * proj[2, 2] * dz_du, 0.5 * proj[2, 2] * dz_dv
+    vqx, vqy, vqz = transform_point(m, r.q[0], r.q[1], r.q[2])
+    c = vnx * vqx + vny * vqy + vnz * vqz
+    if abs(c) < EDGE_ON * (abs(vqx) + abs(vqy) + abs(vqz)):
+        return 0.0, 0.0
+    # The ray t (x / P00, y / P11, -1) meets the plane at 1/t = n . (x / P00, y / P11, -1) / c.
+    dinv_du, dinv_dv = vnx / c * to_u, vny / c * to_v
+    if linear:
+        return dinv_du, dinv_dv
+    # z_ndc = -P22 + P23 / t, window depth = z_ndc / 2 + 1/2.
+    return 0.5 * proj[2, 3] * dinv_du, 0.5 * proj[2, 3] * dinv_dv
+
+
+@njit(cache=True, inline="always")
+def bilinear_footprint(u, v):
+    """The 2 x 2 texel footprint of map position (u, v): the lower texel centre's index
+    offsets (iu, iv) as floats (centres at iu + 0.5, iu + 1.5) and the weights (fu, fv)."""
+    bu = u - 0.5
+    bv = v - 0.5
+    iu = math.floor(bu)
+    iv = math.floor(bv)
+    return iu, iv, bu - iu, bv - iv
+
+
+@njit(cache=True, inline="always")
+def bilinear_blend(c00, c10, c01, c11, fu, fv):
+    """Bilinear weighting of four corner values (c_ij: column i, row j of the footprint)."""
+    return (c00 * (1.0 - fu) + c10 * fu) * (1.0 - fv) + (c01 * (1.0 - fu) + c11 * fu) * fv
+
+
+@njit(cache=True, inline="always")
+def footprint_corner(corner, iu, iv, fu, fv):
+    """Map position (texel centre) and bilinear weight of corner 0..3 (bit 0: +u, bit 1: +v)."""
+    cu = iu + 0.5 + (corner & 1)
+    cv = iv + 0.5 + (corner >> 1)
+    weight = (fu if corner & 1 else 1.0 - fu) * (fv if corner >> 1 else 1.0 - fv)
+    return cu, cv, weight
+
+
+@njit(cache=True, inline="always")
+def footprint_on_face(iu, iv, resolution):
+    """True when all four texels of the footprint lie on the receiver's face."""
+    c0, r0 = int(iu), int(iv)
+    return 0 <= c0 and c0 + 1 < resolution and 0 <= r0 and r0 + 1 < resolution

@@ -1,0 +1,41 @@
+"""Second-depth shadow mapping: compare with the midpoint of the first two depths (Woo) or
+with the second depth (Wang & Molnar), so front faces of closed casters never self-shadow."""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+from numba import njit, prange
+
+from ...vocab.params import ShadowlabWarning
+from ..lightspace import light_space, locate_texel
+from .receiver import receiver_at, surfaces
+
+
+@njit(cache=True, parallel=True)
+def _second_depth_kernel(surf, light, depth_map, second_map, midpoint, constant, out):
+    """Visibility against (first + second) / 2 (``midpoint``) or the second depth, minus ``constant``."""
+    height, width = surf.mask.shape
+    for row in prange(height):
+        for col in range(width):
+            r = receiver_at(surf, light, row, col, 0.0)
+            if not r.inside:
+                out[row, col] = 1.0
+                continue
+            face, t_row, t_col, ok = locate_texel(light, r.face, r.u, r.v)
+            first = np.float64(depth_map[face, t_row, t_col])
+            second = np.float64(second_map[face, t_row, t_col])
+            threshold = 0.5 * (first + second) if midpoint else second
+            out[row, col] = 1.0 if r.depth - constant <= threshold else 0.0
+
+
+def second_depth(gb, sm, variant, constant_bias):
+    """Second-depth shadow mapping: Woo's midpoint (default) or Wang & Molnar's second depth."""
+    if sm.open_casters:
+        warnings.warn(f"second_depth assumes closed casters, but {', '.join(sm.open_casters)} "
+                      f"{'is' if len(sm.open_casters) == 1 else 'are'} not watertight: expect light leaks "
+                      f"or acne on them", ShadowlabWarning, stacklevel=3)
+    out = np.empty(gb.mask.shape, dtype=np.float32)
+    _second_depth_kernel(surfaces(gb), light_space(sm), sm.depth, sm.second_depth, variant == "midpoint",
+                         float(constant_bias), out)
+    return out
