@@ -24,11 +24,12 @@ The inner loop is ``_raster_band``; everything else prepares its input.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
+from ..vocab.constants import MAX_SIDE
 from ..vocab.errors import ParameterError
 
 # Window coordinates are snapped to 1/2**SUBPIXEL_BITS pixel (GL implementations use 8 bits).
@@ -38,17 +39,15 @@ HALF_PIXEL = SUBPIXEL // 2
 # Geometry is clipped to this many pixels around the viewport, which keeps every integer
 # edge function below 2**62 (coordinates < 2**(21+8), products < 2**60).
 GUARD_BAND_PX = 1 << 21
-# Largest image side the fixed-point range supports with that guard band.
-MAX_RASTER_SIDE = 1 << 16
 # Rows per parallel work item: small enough to balance 2 cores, large enough to amortise.
 BAND_ROWS = 16
 # Maximum vertices of a triangle clipped by 6 planes (3 + 6).
 MAX_CLIP_VERTS = 9
 
 
-@dataclass
-class RasterResult:
-    """What one rasterization pass produces, all (H, W) with row 0 at the top.
+class RasterResult(NamedTuple):
+    """What one rasterization pass produces, all (H, W) with row 0 at the top (the kernel's
+    render targets, a Numba record).
 
     depth: float32 window depth in [0, 1] of the nearest surface, 1.0 where nothing was drawn.
     second_depth: float32 window depth of the second-nearest surface, 1.0 where fewer than two.
@@ -61,6 +60,29 @@ class RasterResult:
     second_depth: np.ndarray
     linear_depth: np.ndarray
     triangle_id: np.ndarray
+
+
+class SubTriangles(NamedTuple):
+    """Clipped, snapped triangles ready to rasterize, one row each (S rows).
+
+    x, y: (S, 3) int64 window positions in 1/SUBPIXEL pixels (row 0 at the top), positive
+    signed area; z: (S, 3) float64 window depth; fx, fy: (S, 3) float64 unsnapped window
+    positions in pixels (the depth plane is built on them); tri: (S,) int32 input triangle
+    index, -1 for an empty slot.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    fx: np.ndarray
+    fy: np.ndarray
+    tri: np.ndarray
+
+
+def _sub_triangles(n: int) -> SubTriangles:
+    return SubTriangles(np.empty((n, 3), dtype=np.int64), np.empty((n, 3), dtype=np.int64),
+                        np.empty((n, 3), dtype=np.float64), np.empty((n, 3), dtype=np.float64),
+                        np.empty((n, 3), dtype=np.float64), np.empty(n, dtype=np.int32))
 
 
 @njit(cache=True)
@@ -155,13 +177,12 @@ def _snap_polygon(poly, n, width, height, xs, ys, zs, fxs, fys):
 
 
 @njit(cache=True)
-def _emit_fan(xs, ys, zs, fxs, fys, n, tri_index, width, height, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri,
-              start):
+def _emit_fan(xs, ys, zs, fxs, fys, n, tri_index, width, height, subs, start):
     """Write the fan triangles of a snapped polygon that can cover a pixel centre, from slot ``start``.
 
     Each is stored with positive signed area (vertices swapped if needed: no culling).
     Triangles with zero area, or whose bounding box holds no pixel centre of the image, are
-    dropped. Returns the number written (or that would be written if ``sub_x`` is empty).
+    dropped. Returns the number written (or that would be written if ``subs`` is empty).
     """
     count = 0
     for k in range(1, n - 1):
@@ -175,15 +196,15 @@ def _emit_fan(xs, ys, zs, fxs, fys, n, tri_index, width, height, sub_x, sub_y, s
         row_hi = min((max(y0, max(y1, y2)) - HALF_PIXEL) // SUBPIXEL, height - 1)
         if col_lo > col_hi or row_lo > row_hi:
             continue
-        if sub_x.shape[0] > 0:
+        if subs.x.shape[0] > 0:
             s = start + count
             a, b = (k, k + 1) if area > 0 else (k + 1, k)
-            sub_x[s, 0], sub_x[s, 1], sub_x[s, 2] = xs[0], xs[a], xs[b]
-            sub_y[s, 0], sub_y[s, 1], sub_y[s, 2] = ys[0], ys[a], ys[b]
-            sub_z[s, 0], sub_z[s, 1], sub_z[s, 2] = zs[0], zs[a], zs[b]
-            sub_fx[s, 0], sub_fx[s, 1], sub_fx[s, 2] = fxs[0], fxs[a], fxs[b]
-            sub_fy[s, 0], sub_fy[s, 1], sub_fy[s, 2] = fys[0], fys[a], fys[b]
-            sub_tri[s] = tri_index
+            subs.x[s, 0], subs.x[s, 1], subs.x[s, 2] = xs[0], xs[a], xs[b]
+            subs.y[s, 0], subs.y[s, 1], subs.y[s, 2] = ys[0], ys[a], ys[b]
+            subs.z[s, 0], subs.z[s, 1], subs.z[s, 2] = zs[0], zs[a], zs[b]
+            subs.fx[s, 0], subs.fx[s, 1], subs.fx[s, 2] = fxs[0], fxs[a], fxs[b]
+            subs.fy[s, 0], subs.fy[s, 1], subs.fy[s, 2] = fys[0], fys[a], fys[b]
+            subs.tri[s] = tri_index
         count += 1
     return count
 
@@ -193,12 +214,18 @@ SETUP_CHUNK = 4096
 
 
 @njit(cache=True, parallel=True)
-def _setup_kernel(triangles, clip_from_world, width, height, gx, gy, counts, offsets,
-                  sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri, count_only):
-    """Clip and snap every triangle; first call counts sub-triangles, second call writes them."""
+def _setup_kernel(triangles, clip_from_world, width, height, gx, gy, counts, offsets, subs, count_only):
+    """Clip and snap every triangle; first call counts sub-triangles, second call writes them.
+
+    gx, gy: the guard band in NDC units; counts, offsets: (T,) int64 sub-triangles of each
+    input triangle and where they start in ``subs`` (a SubTriangles, empty when counting).
+    """
     n_tris = triangles.shape[0]
     n_chunks = (n_tris + SETUP_CHUNK - 1) // SETUP_CHUNK
+    # Records are passed into the parallel loop as their arrays (a parfor copies tuples by value).
+    sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri = subs
     for chunk in prange(n_chunks):
+        chunk_subs = SubTriangles(sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri)
         poly = np.empty((MAX_CLIP_VERTS, 4))
         scratch = np.empty((MAX_CLIP_VERTS, 4))
         xs = np.empty(MAX_CLIP_VERTS, dtype=np.int64)
@@ -215,10 +242,8 @@ def _setup_kernel(triangles, clip_from_world, width, height, gx, gy, counts, off
                 continue
             _snap_polygon(poly, n, width, height, xs, ys, zs, fxs, fys)
             if count_only:
-                counts[t] = _emit_fan(xs, ys, zs, fxs, fys, n, t, width, height, sub_x, sub_y, sub_z, sub_fx, sub_fy,
-                                      sub_tri, 0)
-            elif _emit_fan(xs, ys, zs, fxs, fys, n, t, width, height, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri,
-                           offsets[t]) < counts[t]:
+                counts[t] = _emit_fan(xs, ys, zs, fxs, fys, n, t, width, height, chunk_subs, 0)
+            elif _emit_fan(xs, ys, zs, fxs, fys, n, t, width, height, chunk_subs, offsets[t]) < counts[t]:
                 sub_tri[offsets[t]] = -1  # the reserved slot of an unclipped triangle stays empty
 
 
@@ -305,13 +330,18 @@ def _linear_from_window(d, m22, m23, m32, m33):
 
 
 @njit(cache=True)
-def _raster_band(band, band_rows, width, height, items, start, stop, sub_x, sub_y, sub_z, sub_fx, sub_fy,
-                 sub_tri, depth, second_depth, linear_depth, tri_id, proj):
-    """Rasterize the sub-triangles ``items[start:stop]`` into the rows of one band.
+def _raster_band(band, band_rows, items, start, stop, subs, target, depth_coeffs):
+    """Rasterize the sub-triangles ``items[start:stop]`` into the rows of one band of ``target``
+    (a RasterResult); ``depth_coeffs`` = (P22, P23, P32, P33) of the projection turn window
+    depth into linear depth.
 
     For each row of a triangle the covered columns are found exactly from the three integer
     edge functions E(p) = (b - a) x (p - a), which are linear in the pixel centre's x.
     """
+    depth, second_depth, linear_depth, tri_id = target
+    height, width = depth.shape
+    sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri = subs
+    m22, m23, m32, m33 = depth_coeffs[0], depth_coeffs[1], depth_coeffs[2], depth_coeffs[3]
     row_lo = band * band_rows
     row_hi = min(row_lo + band_rows, height) - 1
     # Each band clears its own rows: the first touch of the memory happens in parallel.
@@ -371,18 +401,22 @@ def _raster_band(band, band_rows, width, height, items, start, stop, sub_x, sub_
                     depth[row, col] = z
                     tri_id[row, col] = tid
                     linear_depth[row, col] = np.float32(
-                        _linear_from_window(z64, proj[0], proj[1], proj[2], proj[3]))
+                        _linear_from_window(z64, m22, m23, m32, m33))
                 elif z < second_depth[row, col]:
                     second_depth[row, col] = z
 
 
 @njit(cache=True, parallel=True)
-def _raster_kernel(band_start, items, band_rows, width, height, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri,
-                   depth, second_depth, linear_depth, tri_id, proj):
+def _raster_kernel(band_start, items, band_rows, subs, target, depth_coeffs):
+    """Rasterize every band in parallel: band b draws ``items[band_start[b]:band_start[b + 1]]``."""
     n_bands = band_start.shape[0] - 1
+    # Records are passed into the parallel loop as their arrays (a parfor copies tuples by value).
+    sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri = subs
+    depth, second_depth, linear_depth, tri_id = target
     for band in prange(n_bands):
-        _raster_band(band, band_rows, width, height, items, band_start[band], band_start[band + 1],
-                     sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri, depth, second_depth, linear_depth, tri_id, proj)
+        _raster_band(band, band_rows, items, band_start[band], band_start[band + 1],
+                     SubTriangles(sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri),
+                     RasterResult(depth, second_depth, linear_depth, tri_id), depth_coeffs)
 
 
 def _check_matrix(name, matrix):
@@ -396,8 +430,8 @@ def _check_raster_inputs(triangles, width, height):
     if not isinstance(triangles, np.ndarray) or triangles.ndim != 3 or triangles.shape[1:] != (3, 3):
         raise ParameterError(f"triangles must be a (T, 3, 3) array, got shape {np.shape(triangles)}")
     for name, side in (("width", width), ("height", height)):
-        if int(side) != side or not 1 <= side <= MAX_RASTER_SIDE:
-            raise ParameterError(f"{name} must be an integer in [1, {MAX_RASTER_SIDE}], got {side}")
+        if int(side) != side or not 1 <= side <= MAX_SIDE:
+            raise ParameterError(f"{name} must be an integer in [1, {MAX_SIDE}], got {side}")
     tris = np.ascontiguousarray(triangles, dtype=np.float64)
     if not np.all(np.isfinite(tris)):
         bad = int(np.flatnonzero(~np.all(np.isfinite(tris), axis=(1, 2)))[0])
@@ -430,32 +464,19 @@ def rasterize(triangles: np.ndarray, view_from_world: np.ndarray, clip_from_view
     gy = GUARD_BAND_PX / (0.5 * height)
     n_tris = tris.shape[0]
     counts = np.zeros(n_tris, dtype=np.int64)
-    empty_i = np.empty((0, 3), dtype=np.int64)
-    empty_f = np.empty((0, 3), dtype=np.float64)
-    empty_t = np.empty(0, dtype=np.int32)
-    _setup_kernel(tris, m, width, height, gx, gy, counts, counts, empty_i, empty_i, empty_f, empty_f, empty_f,
-                  empty_t, True)
+    _setup_kernel(tris, m, width, height, gx, gy, counts, counts, _sub_triangles(0), True)
     offsets = np.zeros(n_tris, dtype=np.int64)
     if n_tris:
         np.cumsum(counts[:-1], out=offsets[1:])
     n_sub = int(counts.sum())
-    sub_x = np.empty((n_sub, 3), dtype=np.int64)
-    sub_y = np.empty((n_sub, 3), dtype=np.int64)
-    sub_z = np.empty((n_sub, 3), dtype=np.float64)
-    sub_fx = np.empty((n_sub, 3), dtype=np.float64)
-    sub_fy = np.empty((n_sub, 3), dtype=np.float64)
-    sub_tri = np.empty(n_sub, dtype=np.int32)
+    subs = _sub_triangles(n_sub)
     if n_sub:
-        _setup_kernel(tris, m, width, height, gx, gy, counts, offsets, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri,
-                      False)
-    band_start, items = _bin_kernel(sub_y, sub_tri, height, BAND_ROWS)
+        _setup_kernel(tris, m, width, height, gx, gy, counts, offsets, subs, False)
+    band_start, items = _bin_kernel(subs.y, subs.tri, height, BAND_ROWS)
 
     # Cleared by the kernel (1.0, 1.0, +inf, -1), band by band.
-    depth = np.empty((height, width), dtype=np.float32)
-    second_depth = np.empty((height, width), dtype=np.float32)
-    linear_depth = np.empty((height, width), dtype=np.float32)
-    tri_id = np.empty((height, width), dtype=np.int32)
+    target = RasterResult(np.empty((height, width), dtype=np.float32), np.empty((height, width), dtype=np.float32),
+                          np.empty((height, width), dtype=np.float32), np.empty((height, width), dtype=np.int32))
     depth_coeffs = np.array([proj[2, 2], proj[2, 3], proj[3, 2], proj[3, 3]])
-    _raster_kernel(band_start, items, BAND_ROWS, width, height, sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri,
-                   depth, second_depth, linear_depth, tri_id, depth_coeffs)
-    return RasterResult(depth, second_depth, linear_depth, tri_id)
+    _raster_kernel(band_start, items, BAND_ROWS, subs, target, depth_coeffs)
+    return target
