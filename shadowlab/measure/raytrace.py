@@ -60,9 +60,9 @@ from typing import Optional, Tuple
 
 import numpy as np
 
-from ..vocab.errors import ParameterError
+from ..vocab.errors import DependencyError, ParameterError
 
-__all__ = ["RayCaster", "DEFAULT_CHUNK", "embree_available"]
+__all__ = ["RayCaster", "DEFAULT_CHUNK"]
 
 #: Rays traced per Embree call.  Bounds the float32 staging buffers to
 #: ~30 bytes/ray * 2**20 ~= 30 MB regardless of the total number of rays.
@@ -81,21 +81,12 @@ _INSTALL_HINT = (
 
 
 def _import_embreex():
-    """Import the embreex submodules lazily; ImportError with install hint."""
+    """Import the embreex submodules lazily (an optional extra); DependencyError with install hint."""
     try:
-        from embreex import mesh_construction, rtcore_scene  # noqa: WPS433
+        from embreex import mesh_construction, rtcore_scene
     except ImportError as exc:  # pragma: no cover - depends on environment
-        raise ImportError(_INSTALL_HINT) from exc
+        raise DependencyError(_INSTALL_HINT) from exc
     return rtcore_scene, mesh_construction
-
-
-def embree_available() -> bool:
-    """True if the optional ``embreex`` dependency can be imported."""
-    try:
-        _import_embreex()
-    except ImportError:
-        return False
-    return True
 
 
 def _as_rays(origins, directions, tmax=None) -> Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:

@@ -58,16 +58,16 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Optional
+from typing import Iterator, NamedTuple, Optional
 
 import numpy as np
 
+from ..vocab.constants import LIGHT_TYPES
 from ..vocab.errors import ParameterError
-
 from .raytrace import RayCaster
 
 __all__ = ["RAY_OFFSET_REL", "REFERENCE_CHUNK_RAYS", "reference_visibility", "stratified_grid_shape",
-           "sample_uniforms"]
+           "sample_uniforms", "light_params", "has_extent", "light_samples", "trace_light_samples", "SampleChunk"]
 
 #: Shadow-ray origins are moved off the surface along the geometric normal by
 #: ``RAY_OFFSET_REL * scene.scale`` world units (``scene.scale`` = diagonal of
@@ -82,9 +82,6 @@ RAY_OFFSET_REL: float = 1e-4
 #: float64 with several (rays, 3) temporaries, ~300 bytes/ray at peak, so
 #: 2**18 rays keep the working set near 80 MB.  Does not affect the result.
 REFERENCE_CHUNK_RAYS: int = 1 << 18
-
-#: Light types understood by :func:`reference_visibility`.
-LIGHT_TYPES = ("spot", "directional", "point")
 
 #: Hash dimensions (the 4th counter of the jitter hash).
 _DIM_U, _DIM_V = 0, 1
@@ -171,7 +168,7 @@ def _orthonormal_basis(w: np.ndarray):
 
 
 # ---------------------------------------------------------------- validation
-def _light_params(light) -> dict:
+def light_params(light) -> dict:
     """Read and validate the light fields used here (float64 world space)."""
     ltype = getattr(light, "type", None)
     if ltype not in LIGHT_TYPES:
@@ -198,15 +195,16 @@ def _light_params(light) -> dict:
     return p
 
 
-def _has_extent(lp: dict) -> bool:
+def has_extent(lp: dict) -> bool:
+    """True when the light has an area (or angular) extent: soft shadows are possible."""
     if lp["type"] == "directional":
         return lp["half_tan"] > 0.0
     return lp["size"] > 0.0
 
 
 # -------------------------------------------------------------- ray building
-def _chunk_targets(lp: dict, pts: np.ndarray, pix: np.ndarray, n: int, seed: int, soft: bool):
-    """Light samples for P surface points, n each.
+def light_samples(lp: dict, pts: np.ndarray, pix: np.ndarray, n: int, seed: int, soft: bool):
+    """Light samples for P surface points (P, 3) with flat pixel indices ``pix`` (P,), n each.
 
     Returns ``(targets (P, n, 3), is_direction)``: points on the light, or, for
     a directional light, unit directions towards it (``is_direction`` True).
@@ -236,6 +234,68 @@ def _chunk_targets(lp: dict, pts: np.ndarray, pix: np.ndarray, n: int, seed: int
     t1, t2 = _orthonormal_basis(w)
     x, y = _concentric_disk(su, sv)
     return c + half * (x[..., None] * t1[:, None, :] + y[..., None] * t2[:, None, :]), False
+
+
+class SampleChunk(NamedTuple):
+    """One chunk of traced light samples: surface points ``lo:hi`` of the covered pixels.
+
+    pixels: (P,) flat pixel indices; targets: (P, n, 3) points on the light, or unit
+    directions towards it when ``is_direction``; to_light: (P, n, 3) from the (un-offset)
+    surface point to each target (the direction itself for a directional light);
+    visible: (P, n) bool, the sample is in front of the surface and its ray unblocked.
+    """
+
+    lo: int
+    hi: int
+    pixels: np.ndarray
+    targets: np.ndarray
+    is_direction: bool
+    to_light: np.ndarray
+    visible: np.ndarray
+
+
+def trace_light_samples(caster: RayCaster, lp: dict, points: np.ndarray, normals: np.ndarray, pixels: np.ndarray,
+                        n: int, seed: int, soft: bool, offset: float, chunk_rays: int, progress: bool = False,
+                        stats: Optional[dict] = None) -> Iterator[SampleChunk]:
+    """The shadow-ray loop of every reference: yields a :class:`SampleChunk` per chunk of
+    about ``chunk_rays`` rays (points (P, 3) and geometric normals (P, 3) float64 world space).
+
+    Ray origins are the points moved by ``offset`` world units along the normal; a sample
+    behind the surface (n . to_light <= 0) is not traced and counts as not visible.
+    ``stats``, if given, accumulates ``rays`` and ``trace_seconds``.
+    """
+    per_chunk = max(1, chunk_rays // n)
+    starts = range(0, pixels.size, per_chunk)
+    if progress:
+        from tqdm.auto import tqdm
+        starts = tqdm(starts, total=len(starts), desc="reference rays", unit="chunk")
+    for lo in starts:
+        hi = min(pixels.size, lo + per_chunk)
+        p, nn, pix = points[lo:hi], normals[lo:hi], pixels[lo:hi]
+        targets, is_dir = light_samples(lp, p, pix, n, seed, soft)
+        # Behind-surface test uses the un-offset point p.
+        to_light = targets if is_dir else targets - p[:, None, :]
+        front = np.einsum("pk,psk->ps", nn, to_light) > 0.0           # (P, n)
+        origins = np.broadcast_to((p + offset * nn)[:, None, :], targets.shape)
+        if is_dir:
+            dirs = np.broadcast_to(targets, origins.shape)
+            tmax = np.inf
+        else:
+            dirs = targets - origins
+            tmax = 1.0                                                # ends at the sample
+        sel = front.ravel()
+        o_sel = origins.reshape(-1, 3)[sel]
+        d_sel = dirs.reshape(-1, 3)[sel]
+        ok = np.linalg.norm(d_sel, axis=1) > 0.0   # sample at the origin: unblocked
+        t0 = time.perf_counter()
+        blocked = np.zeros(d_sel.shape[0], dtype=bool)
+        blocked[ok] = caster.occluded(o_sel[ok], d_sel[ok], tmax)
+        if stats is not None:
+            stats["trace_seconds"] = stats.get("trace_seconds", 0.0) + time.perf_counter() - t0
+            stats["rays"] = stats.get("rays", 0) + int(ok.sum())
+        visible = np.zeros(sel.size, dtype=bool)
+        visible[sel] = ~blocked
+        yield SampleChunk(lo, hi, pix, targets, is_dir, to_light, visible.reshape(-1, n))
 
 
 def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: bool = False,
@@ -279,7 +339,7 @@ def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: b
     samples_i = int(samples)
     if samples_i != samples or samples_i < 1:
         raise ParameterError(f"samples must be an integer >= 1, got {samples!r}")
-    lp = _light_params(scene.light)
+    lp = light_params(scene.light)
 
     pos = np.asarray(gb.position)
     nrm = np.asarray(gb.geometric_normal)
@@ -300,7 +360,7 @@ def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: b
     if not (np.all(np.isfinite(p_all)) and np.all(np.isfinite(n_all))):
         raise ParameterError("gb.position / gb.geometric_normal must be finite on covered pixels")
 
-    soft = samples_i > 1 and _has_extent(lp)
+    soft = samples_i > 1 and has_extent(lp)
     n = samples_i if soft else 1
     offset = RAY_OFFSET_REL * scale
 
@@ -311,41 +371,11 @@ def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: b
     chunk = int(chunk_rays) if chunk_rays is not None else REFERENCE_CHUNK_RAYS
     if chunk < 1:
         raise ParameterError(f"chunk_rays must be >= 1, got {chunk_rays}")
-    px_per_chunk = max(1, chunk // n)
-
     vis = np.ones(H * W, dtype=np.float32)
-    n_rays = 0
-    trace_seconds = 0.0
-    starts = range(0, flat_idx.size, px_per_chunk)
-    if progress:
-        from tqdm.auto import tqdm
-        starts = tqdm(starts, total=len(starts), desc="reference rays", unit="chunk")
-    for lo in starts:
-        hi = min(flat_idx.size, lo + px_per_chunk)
-        p, nn, pix = p_all[lo:hi], n_all[lo:hi], flat_idx[lo:hi]
-        targets, is_dir = _chunk_targets(lp, p, pix, n, seed, soft)
-        # Behind-surface test uses the un-offset point p.
-        to_light = targets if is_dir else targets - p[:, None, :]
-        front = np.einsum("pk,psk->ps", nn, to_light) > 0.0           # (P, n)
-        origins = np.broadcast_to((p + offset * nn)[:, None, :], targets.shape)
-        if is_dir:
-            dirs = np.broadcast_to(targets, origins.shape)
-            tmax = np.inf
-        else:
-            dirs = targets - origins
-            tmax = 1.0                                                # ends at the sample
-        sel = front.ravel()
-        o_sel = origins.reshape(-1, 3)[sel]
-        d_sel = dirs.reshape(-1, 3)[sel]
-        ok = np.linalg.norm(d_sel, axis=1) > 0.0   # sample at the origin: unblocked
-        t0 = time.perf_counter()
-        blocked = np.zeros(d_sel.shape[0], dtype=bool)
-        blocked[ok] = caster.occluded(o_sel[ok], d_sel[ok], tmax)
-        trace_seconds += time.perf_counter() - t0
-        n_rays += int(ok.sum())
-        lit = np.zeros(sel.size, dtype=bool)
-        lit[sel] = ~blocked
-        vis[pix] = (lit.reshape(-1, n).sum(axis=1) / n).astype(np.float32)
+    traced = {}
+    for c in trace_light_samples(caster, lp, p_all, n_all, flat_idx, n, seed, soft, offset, chunk, progress, traced):
+        vis[c.pixels] = (c.visible.sum(axis=1) / n).astype(np.float32)
+    n_rays, trace_seconds = traced.get("rays", 0), traced.get("trace_seconds", 0.0)
 
     if stats is not None:
         stats.update(rays=n_rays, seconds=time.perf_counter() - t_start,

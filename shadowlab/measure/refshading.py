@@ -42,13 +42,12 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import replace
 
 import numpy as np
 
 from ..vocab.errors import ParameterError
 from .raytrace import RayCaster
-from .reference import RAY_OFFSET_REL, REFERENCE_CHUNK_RAYS, _chunk_targets, _has_extent, _light_params
+from .reference import RAY_OFFSET_REL, REFERENCE_CHUNK_RAYS, has_extent, light_params, trace_light_samples
 
 BRDFS = ("lambert", "blinn_phong")
 #: Default Blinn-Phong shininess m (a clearly glossy lobe) and specular weight ks.
@@ -61,12 +60,7 @@ PENUMBRA_EPS = 1e-6
 DARK_REL = 1e-3
 
 
-def with_light(scene, **changes):
-    """A copy of ``scene`` whose light has ``changes`` (e.g. size=1.2) applied."""
-    return replace(scene, light=replace(scene.light, **changes))
-
-
-def _emission(lp, light, scene):
+def _emission(lp, light):
     """Radiance L_e of the light and the measure (area or solid angle) of its sample domain."""
     intensity = float(getattr(light, "intensity", 1.0))
     if lp["type"] == "directional":
@@ -126,10 +120,10 @@ def reference_shading(scene, gb, samples: int = 64, seed: int = 0, brdf: str = "
         raise ParameterError(f"samples must be an integer >= 1, got {samples!r}")
     t_start = time.perf_counter()
     light = scene.light
-    lp = _light_params(light)
-    soft = n_req > 1 and _has_extent(lp)
+    lp = light_params(light)
+    soft = n_req > 1 and has_extent(lp)
     n = n_req if soft else 1
-    l_e, measure = _emission(lp, light, scene)
+    l_e, measure = _emission(lp, light)
     mask = np.asarray(gb.mask, dtype=bool)
     h, w = mask.shape
     flat = np.flatnonzero(mask.ravel())
@@ -140,36 +134,13 @@ def reference_shading(scene, gb, samples: int = 64, seed: int = 0, brdf: str = "
     if caster is None:
         caster = RayCaster(scene.triangles())
     offset = RAY_OFFSET_REL * float(scene.scale)
-    per_chunk = max(1, int(chunk_rays or REFERENCE_CHUNK_RAYS) // n)
     outs = {k: np.zeros(h * w, dtype=np.float64) for k in ("full", "unshadowed", "visibility")}
     outs["visibility"][:] = 1.0
-    rays = 0
-    trace = 0.0
-    for lo in range(0, flat.size, per_chunk):
-        hi = min(flat.size, lo + per_chunk)
-        p, ng, ns, pix = p_all[lo:hi], ng_all[lo:hi], ns_all[lo:hi], flat[lo:hi]
-        targets, is_dir = _chunk_targets(lp, p, pix, n, seed, soft)
-        targets = np.asarray(targets)
-        to_light = targets if is_dir else targets - p[:, None, :]
-        front = np.einsum("pk,psk->ps", ng, to_light) > 0.0
-        origins = np.broadcast_to((p + offset * ng)[:, None, :], targets.shape)
-        if is_dir:
-            dirs = np.broadcast_to(targets, origins.shape)
-            tmax = np.inf
-        else:
-            dirs = targets - origins
-            tmax = 1.0
-        sel = front.ravel()
-        d_sel = dirs.reshape(-1, 3)[sel]
-        ok = np.linalg.norm(d_sel, axis=1) > 0.0
-        blocked = np.zeros(d_sel.shape[0], dtype=bool)
-        t0 = time.perf_counter()
-        blocked[ok] = caster.occluded(origins.reshape(-1, 3)[sel][ok], d_sel[ok], tmax)
-        trace += time.perf_counter() - t0
-        rays += int(ok.sum())
-        visible = np.zeros(sel.size, dtype=bool)
-        visible[sel] = ~blocked
-        visible = visible.reshape(-1, n)
+    traced = {}
+    for c in trace_light_samples(caster, lp, p_all, ng_all, flat, n, seed, soft, offset,
+                                 int(chunk_rays or REFERENCE_CHUNK_RAYS), stats=traced):
+        p, ns, pix, visible = p_all[c.lo:c.hi], ns_all[c.lo:c.hi], c.pixels, c.visible
+        is_dir, to_light = c.is_direction, c.to_light
         # Light-side factor per sample (the integrand without BRDF, V and cos_p).
         if is_dir:
             back = -lp["forward"]
@@ -208,6 +179,7 @@ def reference_shading(scene, gb, samples: int = 64, seed: int = 0, brdf: str = "
         result[key][~mask] = 0.0
     result = {k: v.astype(np.float32) for k, v in result.items()}
     if stats is not None:
+        rays, trace = traced.get("rays", 0), traced.get("trace_seconds", 0.0)
         stats.update(rays=rays, seconds=time.perf_counter() - t_start, trace_seconds=trace,
                      rays_per_second=rays / trace if trace > 0 else float("nan"))
     return result

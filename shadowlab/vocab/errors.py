@@ -31,6 +31,10 @@ class OutputError(ShadowlabError):
     """An output path is unusable."""
 
 
+class DependencyError(ShadowlabError, ImportError):
+    """An optional dependency (an extra such as ``shadowlab[oracle]`` or ``[gl]``) is not installed."""
+
+
 def closest(word: str, choices) -> str:
     """Return ' (did you mean 'x'?)' for the closest of `choices`, or ''."""
     match = difflib.get_close_matches(str(word), [str(c) for c in choices], n=1, cutoff=0.5)
