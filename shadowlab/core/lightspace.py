@@ -150,8 +150,13 @@ def locate_texel(light, face, u, v):
 
 
 @njit(cache=True)
-def plane_depth_along_ray(px, py, pz, nx, ny, nz, ox, oy, oz, dx, dy, dz):
-    """World point where the ray (o, d) meets the plane through p with normal n, and ok."""
+def plane_depth_along_ray(p, n, o, d):
+    """World point where the ray (o, d) meets the plane through p with normal n, and ok
+    (all (x, y, z) tuples)."""
+    px, py, pz = p
+    nx, ny, nz = n
+    ox, oy, oz = o
+    dx, dy, dz = d
     denom = nx * dx + ny * dy + nz * dz
     if abs(denom) < 1e-12:
         return 0.0, 0.0, 0.0, False
@@ -174,7 +179,7 @@ def receiver_depth_at_tap(light, face, u, v, tap_face, p, n, use_plane, linear):
     qx, qy, qz = p
     if use_plane:
         ox, oy, oz, dx, dy, dz = texel_ray(light, face, u, v)
-        hx, hy, hz, ok = plane_depth_along_ray(p[0], p[1], p[2], n[0], n[1], n[2], ox, oy, oz, dx, dy, dz)
+        hx, hy, hz, ok = plane_depth_along_ray(p, n, (ox, oy, oz), (dx, dy, dz))
         if ok:
             qx, qy, qz = hx, hy, hz
     tu, tv, depth, lin, ok = project_in_face(light, tap_face, qx, qy, qz)

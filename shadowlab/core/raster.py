@@ -79,6 +79,17 @@ class SubTriangles(NamedTuple):
     tri: np.ndarray
 
 
+class SnappedPolygon(NamedTuple):
+    """Scratch of one clipped polygon in window coordinates (MAX_CLIP_VERTS entries each):
+    x, y int64 snapped to 1/SUBPIXEL pixel; z window depth; fx, fy unsnapped, in pixels."""
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    fx: np.ndarray
+    fy: np.ndarray
+
+
 def _sub_triangles(n: int) -> SubTriangles:
     return SubTriangles(np.empty((n, 3), dtype=np.int64), np.empty((n, 3), dtype=np.int64),
                         np.empty((n, 3), dtype=np.float64), np.empty((n, 3), dtype=np.float64),
@@ -157,12 +168,13 @@ def _clip_triangle(tri, m, gx, gy, buf_a, buf_b):
 
 
 @njit(cache=True)
-def _snap_polygon(poly, n, width, height, xs, ys, zs, fxs, fys):
-    """Perspective divide + viewport transform of a clipped polygon.
+def _snap_polygon(poly, n, width, height, snapped):
+    """Perspective divide + viewport transform of a clipped polygon (n vertices) into ``snapped``.
 
-    ``xs, ys`` get the coordinates snapped to subpixels (for coverage), ``fxs, fys`` the
+    ``snapped.x, y`` get the coordinates snapped to subpixels (for coverage), ``fx, fy`` the
     exact ones in pixels (for the depth plane, so depth is the surface's at the pixel centre).
     """
+    xs, ys, zs, fxs, fys = snapped
     for i in range(n):
         w = poly[i, 3]
         x_ndc = poly[i, 0] / w
@@ -177,13 +189,15 @@ def _snap_polygon(poly, n, width, height, xs, ys, zs, fxs, fys):
 
 
 @njit(cache=True)
-def _emit_fan(xs, ys, zs, fxs, fys, n, tri_index, width, height, subs, start):
-    """Write the fan triangles of a snapped polygon that can cover a pixel centre, from slot ``start``.
+def _emit_fan(snapped, n, tri_index, width, height, subs, start):
+    """Write the fan triangles of a snapped polygon (n vertices) that can cover a pixel centre,
+    from slot ``start`` of ``subs``.
 
     Each is stored with positive signed area (vertices swapped if needed: no culling).
     Triangles with zero area, or whose bounding box holds no pixel centre of the image, are
     dropped. Returns the number written (or that would be written if ``subs`` is empty).
     """
+    xs, ys, zs, fxs, fys = snapped
     count = 0
     for k in range(1, n - 1):
         x0, y0, x1, y1, x2, y2 = xs[0], ys[0], xs[k], ys[k], xs[k + 1], ys[k + 1]
@@ -228,11 +242,8 @@ def _setup_kernel(triangles, clip_from_world, width, height, gx, gy, counts, off
         chunk_subs = SubTriangles(sub_x, sub_y, sub_z, sub_fx, sub_fy, sub_tri)
         poly = np.empty((MAX_CLIP_VERTS, 4))
         scratch = np.empty((MAX_CLIP_VERTS, 4))
-        xs = np.empty(MAX_CLIP_VERTS, dtype=np.int64)
-        ys = np.empty(MAX_CLIP_VERTS, dtype=np.int64)
-        zs = np.empty(MAX_CLIP_VERTS)
-        fxs = np.empty(MAX_CLIP_VERTS)
-        fys = np.empty(MAX_CLIP_VERTS)
+        snapped = SnappedPolygon(np.empty(MAX_CLIP_VERTS, dtype=np.int64), np.empty(MAX_CLIP_VERTS, dtype=np.int64),
+                                 np.empty(MAX_CLIP_VERTS), np.empty(MAX_CLIP_VERTS), np.empty(MAX_CLIP_VERTS))
         for t in range(chunk * SETUP_CHUNK, min((chunk + 1) * SETUP_CHUNK, n_tris)):
             if count_only and _trivially_inside(triangles[t], clip_from_world, gx, gy):
                 counts[t] = 1  # reserve one slot; the write pass marks it dead if it covers nothing
@@ -240,10 +251,10 @@ def _setup_kernel(triangles, clip_from_world, width, height, gx, gy, counts, off
             n = _clip_triangle(triangles[t], clip_from_world, gx, gy, poly, scratch)
             if n < 3:
                 continue
-            _snap_polygon(poly, n, width, height, xs, ys, zs, fxs, fys)
+            _snap_polygon(poly, n, width, height, snapped)
             if count_only:
-                counts[t] = _emit_fan(xs, ys, zs, fxs, fys, n, t, width, height, chunk_subs, 0)
-            elif _emit_fan(xs, ys, zs, fxs, fys, n, t, width, height, chunk_subs, offsets[t]) < counts[t]:
+                counts[t] = _emit_fan(snapped, n, t, width, height, chunk_subs, 0)
+            elif _emit_fan(snapped, n, t, width, height, chunk_subs, offsets[t]) < counts[t]:
                 sub_tri[offsets[t]] = -1  # the reserved slot of an unclipped triangle stays empty
 
 
