@@ -3,7 +3,9 @@
 No timing assertions (the machine is shared); the checks are on structure: the gate ran
 and passed, every pass and technique has one timed value per round for both renderers,
 the report names every scene and the plot exists. The gate itself is checked to refuse
-a shadow map that is wrong.
+a shadow map that is wrong. Also: the models folder's default rule and a missing model's
+one-line error, and that the harness imports (and ``shadowlab bench --help`` runs)
+without moderngl.
 """
 from __future__ import annotations
 
@@ -19,6 +21,10 @@ import moderngl  # noqa: F401  (a peer CI installs: fail, never skip)
 import matplotlib  # noqa: F401  (a peer CI installs: fail, never skip)
 
 from shadowlab.peers import bench  # noqa: E402
+from shadowlab.peers.bench import report, scenes, timing  # noqa: E402
+from shadowlab.core.buffers import render_gbuffer, render_shadow_map  # noqa: E402
+from shadowlab.peers.llvmpipe import GLPeer  # noqa: E402
+from shadowlab.peers.llvmpipe_shadows import GLShadowRenderer  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -65,7 +71,7 @@ def test_results_structure(quick_run):
         assert rows["pcf5:kernel"]["1"]["ratio"] > 0
     sweep = results["sweep"]
     assert [d["triangles"] for d in sweep["by_triangles"]] == sorted(d["triangles"] for d in sweep["by_triangles"])
-    assert len(sweep["by_resolution"]) == len(bench.QUICK_SWEEP_MEGAPIXELS)
+    assert len(sweep["by_resolution"]) == len(timing.QUICK_SWEEP_MEGAPIXELS)
     assert results["reference"]["samples_1"]["rays"] > 0
     assert all(m["peak_rss_bytes"] >= m["baseline_rss_bytes"] > 0 for m in results["memory"])
 
@@ -80,25 +86,19 @@ def test_report_only_rewrites_markdown(quick_run):
 
 
 def test_gate_refuses_wrong_output():
-    from shadowlab.core.buffers import render_gbuffer, render_shadow_map
-    from shadowlab.peers.llvmpipe import GLPeer
-    from shadowlab.peers.llvmpipe_shadows import GLShadowRenderer
-
     scene = bench.build_scene("small", quick=True)
     sm, gb = render_shadow_map(scene), render_gbuffer(scene)
     with GLPeer() as peer:
         gl = GLShadowRenderer(peer)
-        geom = gl.upload(scene.triangles())
-        geom_n = peer.upload(scene.triangles(), scene.corner_normals())
+        geom = timing.upload_scene(gl, scene)
         try:
-            assert bench.agreement(scene, sm, gb, peer, gl, geom, geom_n)["passed"]
+            assert timing.agreement(scene, sm, gb, gl, geom)["passed"]
             # A shadow map pushed towards the light: wrong depths and wrong shadows.
             sm.depth[:] = np.where(sm.depth < 1.0, sm.depth * 0.99, sm.depth)
             with pytest.raises(bench.BenchmarkRefused, match="light depth"):
-                bench.agreement(scene, sm, gb, peer, gl, geom, geom_n)
+                timing.agreement(scene, sm, gb, gl, geom)
         finally:
             geom.release()
-            geom_n.release()
             gl.release()
 
 
@@ -113,3 +113,46 @@ def test_bad_arguments_are_one_line_errors(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "benchmarks", "--scenes", "nope", "--out", str(tmp_path)],
                           cwd=REPO, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "unknown scene 'nope'" in proc.stderr
+
+
+def test_missing_model_is_one_line_error(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--scenes", "bunny", "--models",
+                           str(tmp_path), "--out", str(tmp_path / "out")],
+                          cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "stanford-bunny.obj" in lines[0] and "--models" in lines[0], proc.stderr
+    assert not (tmp_path / "out" / "results.json").exists()
+
+
+def test_models_folder_default(tmp_path, monkeypatch):
+    monkeypatch.setenv(scenes.MODELS_ENV, str(tmp_path / "from-env"))
+    assert scenes.default_models_dir() == tmp_path / "from-env"
+    monkeypatch.delenv(scenes.MODELS_ENV)
+    (tmp_path / "shared" / "models").mkdir(parents=True)
+    (tmp_path / "work").mkdir()
+    monkeypatch.chdir(tmp_path / "work")
+    assert scenes.default_models_dir() == (tmp_path / "shared" / "models").resolve()
+    # Neither the environment nor ../shared/models beside the current directory: the checkout's.
+    (tmp_path / "work" / "sub").mkdir()
+    monkeypatch.chdir(tmp_path / "work" / "sub")
+    assert scenes.default_models_dir() in (None, (REPO.parent / "shared" / "models").resolve())
+    assert scenes.resolve_models_dir(tmp_path) == tmp_path.resolve()
+
+
+def test_imports_and_help_without_moderngl():
+    code = ("import sys; sys.modules['moderngl'] = None\n"
+            "import shadowlab.peers.bench, shadowlab.peers.llvmpipe_shadows\n"
+            "from shadowlab.peers.llvmpipe import GLPeer\n"
+            "from shadowlab.peers.gl import GLUnavailable\n"
+            "try:\n    GLPeer()\nexcept GLUnavailable as e:\n    print('unavailable:', e)\n"
+            "from shadowlab.cli import main\n"
+            "try:\n    main(['bench', '--help'])\nexcept SystemExit as e:\n    print('help exit', e.code)\n")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "unavailable: the GL peer needs moderngl and Mesa's EGL: pip install 'shadowlab[gl]'" in proc.stdout
+    assert "help exit 0" in proc.stdout and "--models" in proc.stdout
+
+
+def test_markdown_table_helper():
+    assert report.md_table(["a", "b"], [[1, "x"], ["", 2]]) == ["| a | b |", "|---|---|", "| 1 | x |", "|  | 2 |"]

@@ -9,6 +9,7 @@ exact float64 ray/triangle-plane depth (i.e. llvmpipe is the one that is off).
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,8 @@ import shadowlab as sl
 from shadowlab.demo import demo_scene
 from shadowlab.peers.llvmpipe import GLPeer
 
-MODELS = Path(__file__).resolve().parents[2] / "shared" / "models"
+# The shared test models: $SHADOWLAB_MODELS, else ../shared/models beside the repository.
+MODELS = Path(os.environ.get("SHADOWLAB_MODELS") or Path(__file__).resolve().parents[2] / "shared" / "models")
 MAX_COVERAGE_DIFF = 0.0005
 MAX_DEPTH_DIFF = 1e-6
 # Pixels allowed beyond MAX_DEPTH_DIFF (as a fraction), each checked against the exact depth.
@@ -40,7 +42,8 @@ def peer():
 
 def bunny_scene():
     if not MODELS.is_dir():
-        pytest.fail(f"test models not found at {MODELS} (../shared/models beside the repository)")
+        pytest.fail(f"test models not found at {MODELS} (../shared/models beside the repository, "
+                    "or set SHADOWLAB_MODELS)")
     data = {
         "camera": {"eye": [1.2, 1.1, 2.0], "target": [0, 0.6, 0], "width": 640, "height": 480, "fov_y_deg": 40},
         "light": {"type": "spot", "position": [1.5, 3.0, 1.0], "target": [0, 0.5, 0], "fov_y_deg": 50,

@@ -19,6 +19,7 @@ import moderngl  # noqa: F401  (a peer CI installs: fail, never skip)
 import shadowlab as sl  # noqa: E402
 from shadowlab.demo import demo_scene, demo_scene_dict  # noqa: E402
 
+from shadowlab.peers.gl import GLGeometry  # noqa: E402
 from shadowlab.peers.llvmpipe import GLPeer  # noqa: E402  (CI installs the peer: fail, never skip)
 from shadowlab.peers.llvmpipe_shadows import GLShadowRenderer  # noqa: E402
 
@@ -143,3 +144,27 @@ def test_timings_and_validation(gl, case):
         _gl_visibility(gl, scene, geom, "pcf", {"sise": 5})
     with pytest.raises(ValueError):
         _gl_visibility(gl, scene, geom, "vsm", {})
+
+
+def test_one_geometry_handle_serves_both_peers(gl, case):
+    """GLShadowRenderer.upload and GLPeer.upload give the same GLGeometry class: a handle
+    with corner normals serves the peer's G-buffer and the shadow passes alike, and a handle
+    from another context is refused."""
+    scene, sm, gb, geom = case
+    cam, light = scene.camera, scene.light
+    with gl.upload(scene.triangles(), scene.corner_normals()) as both:
+        assert type(both) is type(geom) and both.has_normals
+        g = gl.peer.render_gbuffer(both, None, cam.clip_from_world, cam.width, cam.height)
+        assert (g["mask"] != gb.mask).mean() <= 0.001 and g["mask"].mean() > 0.5
+        assert np.array_equal(_gl_visibility(gl, scene, both, "pcf", {"size": 5}),
+                              _gl_visibility(gl, scene, geom, "pcf", {"size": 5}))
+    # A peer handle without face normals: they are made from its positions on first use.
+    with gl.peer.upload(scene.triangles()) as plain:
+        vis = _gl_visibility(gl, scene, plain, "hard", {})
+        assert (np.abs(vis - sl.visibility(gb, sm, "hard")) > DIFF_TOL).mean() <= MAX_DIFF_FRACTION
+    with pytest.raises(ValueError, match="released"):
+        _gl_visibility(gl, scene, plain, "hard", {})
+    # (An empty handle of another peer: a second GL context in this process would become current.)
+    foreign = GLGeometry(object(), np.zeros((0, 3, 3), dtype=np.float32))
+    with pytest.raises(ValueError, match="different GLPeer"):
+        gl.light_pass(foreign, light.view_from_world, light.clip_from_view, light.resolution, light=light)

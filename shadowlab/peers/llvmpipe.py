@@ -24,6 +24,13 @@ matrix are converted to float32 on upload, and the depth attachment is a
 resolution rather than the 24-bit fixed point that ``ctx.depth_texture``
 would give by default.
 
+moderngl is imported only when a context is created
+(:func:`shadowlab.peers.gl.create_gl_context`), so this module imports without
+it; creating a :class:`GLPeer` without moderngl or Mesa's EGL raises
+:class:`~shadowlab.peers.gl.GLUnavailable`.  The geometry handle
+:class:`~shadowlab.peers.gl.GLGeometry` and the validation and uniform helpers
+live in :mod:`shadowlab.peers.gl`, shared with :mod:`.llvmpipe_shadows`.
+
 Typical benchmark use::
 
     with GLPeer() as peer:
@@ -43,15 +50,10 @@ from typing import Any
 
 import numpy as np
 
-try:
-    import moderngl
-except ImportError as _exc:  # pragma: no cover - depends on environment
-    raise ImportError(
-        "shadowlab.peers.llvmpipe needs moderngl (and Mesa EGL/llvmpipe): "
-        "pip install shadowlab[gl]"
-    ) from _exc
+from .gl import (CLEAR_DEPTH, VERTS_PER_TRIANGLE, GLGeometry, GLUnavailable, as_matrix, as_size, as_triangles,
+                 create_gl_context, flat_face_normals, read_texture, write_matrix)
 
-__all__ = ["GLPeer", "GLGeometry"]
+__all__ = ["GLPeer", "GLGeometry", "GLUnavailable"]
 
 # --------------------------------------------------------------------------
 # GL enums used through ctypes (moderngl does not expose these directly).
@@ -66,13 +68,8 @@ _GL_COLOR = 0x1800
 _GL_NO_ERROR = 0
 _MAX_ERRORS_DRAINED = 64  # glGetError may queue one flag per error type
 
-_REQUIRED_GL_VERSION = 330
 _DEPTH_BITS_FLOAT32 = 32
-_CLEAR_DEPTH = 1.0  # empty depth (far plane in window coordinates)
 _EMPTY_TRIANGLE_ID = -1
-_VERTS_PER_TRI = 3
-_COORDS_PER_VERT = 3
-_MATRIX_SHAPE = (4, 4)
 
 # Colour attachment indices of the g-buffer framebuffer.
 _GB_POSITION = 0
@@ -141,6 +138,7 @@ void main() {
 """
 
 
+
 # --------------------------------------------------------------------------
 # Raw GL entry points (for the 32-bit float depth texture and integer clears)
 # --------------------------------------------------------------------------
@@ -181,107 +179,10 @@ class _RawGL:
         return lookup
 
 
-# --------------------------------------------------------------------------
-# Input validation
-# --------------------------------------------------------------------------
-def _as_triangles(arr: Any, name: str) -> np.ndarray:
-    """Validate a (T, 3, 3) finite float array and return it as float32."""
-    a = np.asarray(arr)
-    if a.dtype.kind not in "fiu":
-        raise ValueError(f"{name} must be a numeric array, got dtype {a.dtype}")
-    if a.ndim != 3 or a.shape[1:] != (_VERTS_PER_TRI, _COORDS_PER_VERT):
-        raise ValueError(
-            f"{name} must have shape (T, 3, 3) (triangle, vertex, xyz), "
-            f"got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains non-finite values (nan/inf)")
-    with np.errstate(over="ignore"):
-        a32 = np.ascontiguousarray(a, dtype=np.float32)
-    if not np.all(np.isfinite(a32)):
-        raise ValueError(f"{name} overflows float32")
-    return a32
-
-
-def _as_matrix(m: Any, name: str = "clip_from_world") -> np.ndarray:
-    a = np.asarray(m)
-    if a.dtype.kind not in "fiu":
-        raise ValueError(f"{name} must be a numeric array, got dtype {a.dtype}")
-    if a.shape != _MATRIX_SHAPE:
-        raise ValueError(f"{name} must have shape (4, 4), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains non-finite values (nan/inf)")
-    with np.errstate(over="ignore"):
-        a32 = a.astype(np.float32)
-    if not np.all(np.isfinite(a32)):
-        raise ValueError(f"{name} overflows float32")
-    return a32
-
-
-def _as_size(v: Any, name: str, limit: int) -> int:
-    if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
-        raise ValueError(f"{name} must be an integer, got {v!r}")
-    v = int(v)
-    if v <= 0:
-        raise ValueError(f"{name} must be > 0, got {v}")
-    if v > limit:
-        raise ValueError(
-            f"{name}={v} exceeds this GL context's limit of {limit} "
-            "(min of GL_MAX_TEXTURE_SIZE, GL_MAX_RENDERBUFFER_SIZE, "
-            "GL_MAX_VIEWPORT_DIMS)")
-    return v
-
-
 def _store_timing(timings: dict | None, key: str, value: float) -> None:
     if timings is not None:
         timings[key] = value
 
-
-# --------------------------------------------------------------------------
-# Uploaded geometry
-# --------------------------------------------------------------------------
-class GLGeometry:
-    """Triangle soup resident in GL buffers, reusable across renders.
-
-    Created by :meth:`GLPeer.upload`.  Attributes:
-
-    * ``n_triangles`` -- number of triangles T.
-    * ``has_normals`` -- whether per-vertex normals were uploaded (needed by
-      :meth:`GLPeer.render_gbuffer`).
-
-    Call :meth:`release` (or use it as a context manager) when done.
-    """
-
-    def __init__(self, peer: "GLPeer", positions: np.ndarray,
-                 normals: np.ndarray | None) -> None:
-        self._peer = peer
-        self.n_triangles = int(positions.shape[0])
-        self.has_normals = normals is not None
-        self._pos_vbo = None
-        self._nrm_vbo = None
-        if self.n_triangles > 0:
-            ctx = peer.ctx
-            self._pos_vbo = ctx.buffer(positions.tobytes())
-            if normals is not None:
-                self._nrm_vbo = ctx.buffer(normals.tobytes())
-        self._released = False
-
-    @property
-    def released(self) -> bool:
-        return self._released
-
-    def release(self) -> None:
-        """Free the GL buffers (idempotent)."""
-        for buf in (self._pos_vbo, self._nrm_vbo):
-            if buf is not None:
-                buf.release()
-        self._pos_vbo = self._nrm_vbo = None
-        self._released = True
-
-    def __enter__(self) -> "GLGeometry":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.release()
 
 
 # --------------------------------------------------------------------------
@@ -297,14 +198,14 @@ class GLPeer:
         If True, raise RuntimeError unless GL_RENDERER mentions llvmpipe
         (guards against silently running on a different driver).
 
-    The context is created once in the constructor and freed by
-    :meth:`release` (or on leaving a ``with`` block).  Every render call
-    allocates its framebuffer objects and releases them before returning.
+    The context is created once in the constructor (:class:`GLUnavailable`
+    without moderngl or Mesa's EGL) and freed by :meth:`release` (or on leaving
+    a ``with`` block).  Every render call allocates its framebuffer objects and
+    releases them before returning.
     """
 
     def __init__(self, require_llvmpipe: bool = False) -> None:
-        self.ctx = moderngl.create_standalone_context(
-            backend="egl", require=_REQUIRED_GL_VERSION)
+        self.ctx = create_gl_context()
         try:
             self._gl = _RawGL()
             info = self.ctx.info
@@ -352,51 +253,51 @@ class GLPeer:
     def __exit__(self, *exc) -> None:
         self.release()
 
-    def _check_alive(self) -> None:
+    def check_alive(self) -> None:
+        """RuntimeError if :meth:`release` has been called."""
         if self._released:
             raise RuntimeError("GLPeer has been released")
 
     # -------------------------------------------------------------- upload
-    def upload(self, triangles: Any, normals: Any = None) -> GLGeometry:
+    def upload(self, triangles: Any, normals: Any = None, *, face_normals: bool = False) -> GLGeometry:
         """Upload a triangle soup once for repeated renders.
 
         ``triangles``: (T, 3, 3) world-space vertex positions.
         ``normals``: optional (T, 3, 3) world-space per-vertex normals (any
         non-zero length; normalized per fragment), needed for
         :meth:`render_gbuffer`.  Both are converted to float32.
+        ``face_normals``: also upload flat face normals computed in float64
+        from ``triangles`` (what ``GLShadowRenderer``'s camera passes use).
         """
-        self._check_alive()
-        pos = _as_triangles(triangles, "triangles")
+        self.check_alive()
+        pos = as_triangles(triangles, "triangles")
         nrm = None
         if normals is not None:
-            nrm = _as_triangles(normals, "normals")
+            nrm = as_triangles(normals, "normals")
             if nrm.shape != pos.shape:
                 raise ValueError(
                     f"normals shape {nrm.shape} must equal triangles shape "
                     f"{pos.shape}")
-        return GLGeometry(self, pos, nrm)
+        flat = flat_face_normals(triangles) if face_normals and len(pos) else None
+        return GLGeometry(self, pos, nrm, flat)
 
-    def _geometry(self, triangles: Any, normals: Any,
-                  need_normals: bool) -> tuple[GLGeometry, bool]:
-        """Return (geometry, owned): owned geometry must be released by us."""
+    def geometry(self, triangles: Any, normals: Any = None,
+                 need_normals: bool = False) -> tuple[GLGeometry, bool]:
+        """(geometry, owned) of a :class:`GLGeometry` or a triangle array:
+        owned geometry was uploaded for this call and must be released by the caller
+        (:meth:`release_transients`)."""
         if isinstance(triangles, GLGeometry):
-            if triangles._peer is not self:
-                raise ValueError("GLGeometry was uploaded by a different GLPeer")
-            if triangles.released:
-                raise ValueError("GLGeometry has been released")
             if normals is not None:
                 raise ValueError(
                     "pass normals to upload(), not together with a GLGeometry")
-            if need_normals and not triangles.has_normals:
-                raise ValueError(
-                    "GLGeometry has no normals; upload(triangles, normals)")
+            triangles.check(self, need_normals)
             return triangles, False
         if need_normals and normals is None:
             raise ValueError("render_gbuffer needs per-vertex normals (T, 3, 3)")
         return self.upload(triangles, normals if need_normals else None), True
 
     # ------------------------------------------------------------- helpers
-    def _depth_texture_f32(self, width: int, height: int):
+    def depth_texture_f32(self, width: int, height: int):
         """A depth texture whose storage is GL_DEPTH_COMPONENT32F.
 
         moderngl 5.13's ``ctx.depth_texture`` has no dtype argument and
@@ -404,7 +305,7 @@ class GLPeer:
         glTexImage2D, then verified to be 32-bit float.
         """
         gl = self._gl
-        self._drain_gl_errors()
+        self.drain_gl_errors()
         tex = self.ctx.depth_texture((width, height))
         try:
             tex.compare_func = ""  # plain depth values, no shadow compare
@@ -437,7 +338,8 @@ class GLPeer:
         vals = (ctypes.c_int * 4)(value, value, value, value)
         self._gl.glClearBufferiv(_GL_COLOR, index, vals)
 
-    def _drain_gl_errors(self) -> list[int]:
+    def drain_gl_errors(self) -> list[int]:
+        """Pop every pending glGetError flag; returns them."""
         errors = []
         for _ in range(_MAX_ERRORS_DRAINED):
             err = self._gl.glGetError()
@@ -446,65 +348,68 @@ class GLPeer:
             errors.append(err)
         return errors
 
-    def _check_gl_errors(self, where: str) -> None:
-        errors = self._drain_gl_errors()
+    def check_gl_errors(self, where: str) -> None:
+        """RuntimeError naming ``where`` if GL flagged an error since the last drain."""
+        errors = self.drain_gl_errors()
         if errors:
             codes = ", ".join(f"0x{e:x}" for e in errors)
             raise RuntimeError(f"OpenGL error(s) {codes} during {where}")
 
-    def _finish_render(self, transients: list, geom: "GLGeometry",
-                       owned: bool) -> None:
-        """Unbind and release every per-render GL object."""
+    def reset_state(self, depth_test: bool = True) -> None:
+        """Fixed-function state of every pass: depth test GL_LESS (or off), no culling,
+        no blending, filled polygons; older GL errors are drained (not blamed on this pass)."""
+        self.check_alive()
+        ctx = self.ctx
+        self.drain_gl_errors()
+        if depth_test:
+            ctx.enable(ctx.DEPTH_TEST)
+        else:
+            ctx.disable(ctx.DEPTH_TEST)
+        ctx.disable(ctx.CULL_FACE | ctx.BLEND)
+        ctx.depth_func = "<"
+        ctx.wireframe = False
+
+    def draw_timed(self, vao, vertices: int) -> float:
+        """Draw ``vertices`` vertices of ``vao`` as triangles between two
+        ``ctx.finish()`` calls; returns the seconds in between (nothing drawn if 0)."""
+        ctx = self.ctx
+        ctx.finish()
+        t0 = time.perf_counter()
+        if vertices:
+            vao.render(ctx.TRIANGLES, vertices=vertices)
+        ctx.finish()
+        return time.perf_counter() - t0
+
+    def release_transients(self, transients: list, geom: GLGeometry | None = None,
+                           owned: bool = False) -> None:
+        """After a pass: rebind the default framebuffer (releasing a bound one breaks the
+        next pass), free the pass's GL objects in reverse order, and owned geometry."""
         self._default_fbo.use()
         for obj in reversed(transients):
             obj.release()
-        if owned:
+        if owned and geom is not None:
             geom.release()
 
     def _prepare(self, width: int, height: int) -> tuple[int, int]:
-        self._check_alive()
-        w = _as_size(width, "width", self.max_width)
-        h = _as_size(height, "height", self.max_height)
-        ctx = self.ctx
-        self._drain_gl_errors()  # do not blame this render for older errors
-        ctx.enable(moderngl.DEPTH_TEST)
-        ctx.disable(moderngl.CULL_FACE | moderngl.BLEND)
-        ctx.depth_func = "<"
-        ctx.wireframe = False
+        self.check_alive()
+        w = as_size(width, "width", self.max_width)
+        h = as_size(height, "height", self.max_height)
+        self.reset_state(depth_test=True)
         return w, h
 
-    def _draw(self, prog, geom: GLGeometry, attrs: tuple[str, ...],
+    def _draw(self, prog, geom: GLGeometry, with_normals: bool,
               matrix32: np.ndarray, timings: dict | None,
               transients: list) -> None:
         """Draw ``geom`` with ``prog`` into the bound FBO; time only the draw."""
-        ctx = self.ctx
-        if geom.n_triangles == 0:
-            ctx.finish()
-            _store_timing(timings, "gpu_s", 0.0)
-            return
-        # GLSL mat4 uniforms are column-major: the row-major bytes of M.T are
-        # the column-major bytes of M.
-        prog["clip_from_world"].write(
-            np.ascontiguousarray(matrix32.T).tobytes())
-        content = [(geom._pos_vbo, "3f", "in_position")]
-        if "in_normal" in attrs:
-            content.append((geom._nrm_vbo, "3f", "in_normal"))
-        vao = ctx.vertex_array(prog, content)
-        transients.append(vao)
-        ctx.finish()
-        t0 = time.perf_counter()
-        vao.render(moderngl.TRIANGLES, vertices=geom.n_triangles * _VERTS_PER_TRI)
-        ctx.finish()
-        _store_timing(timings, "gpu_s", time.perf_counter() - t0)
-
-    @staticmethod
-    def _read(tex, dtype, components: int, width: int, height: int
-              ) -> np.ndarray:
-        """Read a texture and flip it to row 0 = top of image."""
-        a = np.frombuffer(tex.read(), dtype=dtype)
-        shape = (height, width) if components == 1 else (height, width,
-                                                          components)
-        return np.ascontiguousarray(np.flipud(a.reshape(shape)))
+        vao = None
+        if geom.n_triangles:
+            write_matrix(prog, "clip_from_world", matrix32)
+            content = [(geom.pos_vbo, "3f", "in_position")]
+            if with_normals:
+                content.append((geom.nrm_vbo, "3f", "in_normal"))
+            vao = self.ctx.vertex_array(prog, content)
+            transients.append(vao)
+        _store_timing(timings, "gpu_s", self.draw_timed(vao, geom.n_triangles * VERTS_PER_TRIANGLE))
 
     # -------------------------------------------------------------- render
     def render_depth(self, triangles: Any, clip_from_world: Any,
@@ -539,11 +444,11 @@ class GLPeer:
         """
         t_start = time.perf_counter()
         w, h = self._prepare(width, height)
-        m32 = _as_matrix(clip_from_world)
-        geom, owned = self._geometry(triangles, None, need_normals=False)
+        m32 = as_matrix(clip_from_world)
+        geom, owned = self.geometry(triangles, None, need_normals=False)
         transients: list = []
         try:
-            depth_tex = self._depth_texture_f32(w, h)
+            depth_tex = self.depth_texture_f32(w, h)
             transients.append(depth_tex)
             colors = []
             if return_triangle_id:
@@ -555,18 +460,18 @@ class GLPeer:
             transients.append(fbo)
             fbo.use()
             fbo.viewport = (0, 0, w, h)
-            fbo.clear(depth=_CLEAR_DEPTH)
+            fbo.clear(depth=CLEAR_DEPTH)
             if return_triangle_id:
                 self._clear_int_attachment(_DEPTH_ID_ATTACHMENT,
                                            _EMPTY_TRIANGLE_ID)
             prog = self._prog_id if return_triangle_id else self._prog_depth
-            self._draw(prog, geom, ("in_position",), m32, timings, transients)
-            depth = self._read(depth_tex, np.float32, 1, w, h)
-            tri_id = (self._read(id_tex, np.int32, 1, w, h)
+            self._draw(prog, geom, False, m32, timings, transients)
+            depth = read_texture(depth_tex, np.float32, 1, w, h)
+            tri_id = (read_texture(id_tex, np.int32, 1, w, h)
                       if return_triangle_id else None)
-            self._check_gl_errors("render_depth")
+            self.check_gl_errors("render_depth")
         finally:
-            self._finish_render(transients, geom, owned)
+            self.release_transients(transients, geom, owned)
         _store_timing(timings, "total_s", time.perf_counter() - t_start)
         if return_triangle_id:
             return depth, tri_id
@@ -601,12 +506,12 @@ class GLPeer:
         """
         t_start = time.perf_counter()
         w, h = self._prepare(width, height)
-        m32 = _as_matrix(clip_from_world)
-        geom, owned = self._geometry(triangles, normals, need_normals=True)
+        m32 = as_matrix(clip_from_world)
+        geom, owned = self.geometry(triangles, normals, need_normals=True)
         transients: list = []
         try:
             ctx = self.ctx
-            depth_tex = self._depth_texture_f32(w, h)
+            depth_tex = self.depth_texture_f32(w, h)
             transients.append(depth_tex)
             pos_tex = ctx.texture((w, h), 4, dtype="f4")
             transients.append(pos_tex)
@@ -624,17 +529,16 @@ class GLPeer:
             fbo.use()
             fbo.viewport = (0, 0, w, h)
             # Clears all float attachments to 0; the integer one separately.
-            fbo.clear(0.0, 0.0, 0.0, 0.0, depth=_CLEAR_DEPTH)
+            fbo.clear(0.0, 0.0, 0.0, 0.0, depth=CLEAR_DEPTH)
             self._clear_int_attachment(_GB_TRIANGLE_ID, _EMPTY_TRIANGLE_ID)
-            self._draw(self._prog_gbuf, geom, ("in_position", "in_normal"),
-                       m32, timings, transients)
-            depth = self._read(depth_tex, np.float32, 1, w, h)
-            position = self._read(pos_tex, np.float32, 4, w, h)[..., :3]
-            normal = self._read(nrm_tex, np.float32, 4, w, h)[..., :3]
-            tri_id = self._read(id_tex, np.int32, 1, w, h)
-            self._check_gl_errors("render_gbuffer")
+            self._draw(self._prog_gbuf, geom, True, m32, timings, transients)
+            depth = read_texture(depth_tex, np.float32, 1, w, h)
+            position = read_texture(pos_tex, np.float32, 4, w, h)[..., :3]
+            normal = read_texture(nrm_tex, np.float32, 4, w, h)[..., :3]
+            tri_id = read_texture(id_tex, np.int32, 1, w, h)
+            self.check_gl_errors("render_gbuffer")
         finally:
-            self._finish_render(transients, geom, owned)
+            self.release_transients(transients, geom, owned)
         _store_timing(timings, "total_s", time.perf_counter() - t_start)
         return {
             "depth": depth,
