@@ -13,20 +13,19 @@ from pathlib import Path
 
 import numpy as np
 
-from ..vocab.constants import LIGHT_TYPES, MAX_SIDE, MAX_SUBDIVISIONS
-from ..vocab.errors import MeshError, SceneError, closest
+from ..vocab.constants import LIGHT_TYPES, MAX_SIDE
+from ..vocab.errors import SceneError, closest
 from ..vocab.params import check_params, check_scene_params
 from ..vocab.transforms import cube_face_views, look_at, look_at_basis, ortho, perspective
+from .document import Where, check_keys, number, vector
+from .meshes import PRIMITIVES, Mesh, build_mesh, face_normals, load_mesh_file, make_primitive
+
+_Where = Where  # the name tests/test_bad_input.py uses
 
 try:  # Python 3.11+
     import tomllib
 except ModuleNotFoundError:  # pragma: no cover - Python 3.10
     import tomli as tomllib
-
-PRIMITIVES = ("plane", "box", "icosphere")
-# A triangle whose area is below this fraction of its longest edge squared is degenerate
-# (about float64's resolution): it is skipped, counted and reported.
-DEGENERATE_AREA_REL = 1e-14
 
 
 @dataclass(frozen=True)
@@ -108,24 +107,6 @@ class Light:
 
 
 @dataclass
-class Mesh:
-    """One mesh of the scene, already in world space.
-
-    vertices: (V, 3) float64 world positions; faces: (F, 3) int64 (degenerate ones removed);
-    normals: (V, 3) float64 unit vertex normals used for smooth shading.
-    """
-
-    vertices: np.ndarray
-    faces: np.ndarray
-    normals: np.ndarray
-    albedo: np.ndarray
-    smooth: bool = True
-    name: str = "mesh"
-    watertight: bool = False
-    degenerate_skipped: int = 0
-
-
-@dataclass
 class Scene:
     """Camera, light, meshes and technique parameters; ``source`` is the scene file, if any."""
 
@@ -143,7 +124,7 @@ class Scene:
             if mesh.smooth:
                 normals.append(mesh.normals[mesh.faces])
             else:
-                normals.append(np.repeat(_face_normals(mesh.vertices, mesh.faces)[:, None, :], 3, axis=1))
+                normals.append(np.repeat(face_normals(mesh.vertices, mesh.faces)[:, None, :], 3, axis=1))
             mesh_ids.append(np.full(len(mesh.faces), index, dtype=np.int32))
         if not tris:
             return np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), np.zeros(0, dtype=np.int32)
@@ -223,88 +204,6 @@ def describe_light(light: Light) -> dict:
     return out
 
 
-def _face_normals(vertices, faces):
-    n = np.cross(vertices[faces[:, 1]] - vertices[faces[:, 0]], vertices[faces[:, 2]] - vertices[faces[:, 0]])
-    length = np.linalg.norm(n, axis=1, keepdims=True)
-    return n / np.where(length > 0, length, 1.0)
-
-
-# ---------------------------------------------------------------------------------------
-# Validation helpers: each raises SceneError naming the file and the key.
-
-class _Where:
-    """The file and key path of a value, for error messages."""
-
-    def __init__(self, source, path=()):
-        self.source, self.path = source, tuple(path)
-
-    def __truediv__(self, key):
-        return _Where(self.source, self.path + (key,))
-
-    def __str__(self):
-        key = ""
-        for p in self.path:
-            key += f"[{p}]" if isinstance(p, int) else (f".{p}" if key else str(p))
-        prefix = f"{self.source}: " if self.source else ""
-        return f"{prefix}{key or 'scene'}"
-
-    def fail(self, message, cls=SceneError):
-        raise cls(f"{self}: {message}")
-
-
-def _check_keys(obj, allowed, required, where):
-    if not isinstance(obj, dict):
-        where.fail(f"must be a table/object, got {type(obj).__name__}")
-    for key in obj:
-        if key not in allowed:
-            (where / key).fail(f"unknown key '{key}'{closest(key, allowed)}")
-    for key in required:
-        if key not in obj:
-            where.fail(f"missing required key '{key}'")
-
-
-def _number(obj, key, where, default=None, lo=None, hi=None, lo_open=False, hi_open=False, integer=False):
-    w = where / key
-    if key not in obj:
-        if default is None:
-            where.fail(f"missing required key '{key}'")
-        # A default must still satisfy bounds that depend on other keys (far > near).
-        if (lo is not None and (default < lo or (lo_open and default == lo))) or \
-                (hi is not None and (default > hi or (hi_open and default == hi))):
-            bound = f"> {lo}" if lo is not None and (default < lo or default == lo) else f"< {hi}"
-            where.fail(f"'{key}' is not given and its default {default!r} is not {bound}: set '{key}'")
-        return default
-    value = obj[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        w.fail(f"must be a number, got {value!r}")
-    if integer and (not float(value).is_integer()):
-        w.fail(f"must be an integer, got {value!r}")
-    if not np.isfinite(value):
-        w.fail(f"must be finite, got {value!r}")
-    if lo is not None and (value < lo or (lo_open and value == lo)):
-        w.fail(f"must be {'>' if lo_open else '>='} {lo}, got {value!r}")
-    if hi is not None and (value > hi or (hi_open and value == hi)):
-        w.fail(f"must be {'<' if hi_open else '<='} {hi}, got {value!r}")
-    return int(value) if integer else float(value)
-
-
-def _vector(obj, key, where, length=3, default=None):
-    w = where / key
-    if key not in obj:
-        if default is None:
-            where.fail(f"missing required key '{key}'")
-        return np.array(default, dtype=np.float64)
-    value = obj[key]
-    if not isinstance(value, (list, tuple)) or len(value) != length:
-        w.fail(f"must be a list of {length} numbers, got {value!r}")
-    if any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
-        w.fail(f"must be a list of {length} numbers, got {value!r}")
-    arr = np.array(value, dtype=np.float64)
-    if not np.all(np.isfinite(arr)):
-        w.fail(f"must be finite, got {value!r}")
-    return arr
-
-
 CAMERA_KEYS = ("eye", "target", "up", "fov_y_deg", "width", "height", "near", "far")
 LIGHT_KEYS = ("type", "position", "target", "up", "fov_y_deg", "half_extent", "near", "far",
               "resolution", "size", "angular_size_deg", "intensity")
@@ -322,25 +221,25 @@ TOP_KEYS = ("camera", "light", "meshes", "params")
 
 
 def parse_camera(obj, where) -> Camera:
-    _check_keys(obj, CAMERA_KEYS, ("eye", "target"), where)
-    eye = _vector(obj, "eye", where)
-    target = _vector(obj, "target", where)
-    up = _vector(obj, "up", where, default=[0.0, 1.0, 0.0])
+    check_keys(obj, CAMERA_KEYS, ("eye", "target"), where)
+    eye = vector(obj, "eye", where)
+    target = vector(obj, "target", where)
+    up = vector(obj, "up", where, default=[0.0, 1.0, 0.0])
     try:
         look_at_basis(eye, target, up)
     except SceneError as exc:
         where.fail(str(exc))
-    near = _number(obj, "near", where, default=0.1, lo=0, lo_open=True)
-    far = _number(obj, "far", where, default=100.0, lo=near, lo_open=True)
+    near = number(obj, "near", where, default=0.1, lo=0, lo_open=True)
+    far = number(obj, "far", where, default=100.0, lo=near, lo_open=True)
     return Camera(eye=eye, target=target, up=up,
-                  fov_y_deg=_number(obj, "fov_y_deg", where, default=45.0, lo=0, hi=180, lo_open=True, hi_open=True),
-                  width=_number(obj, "width", where, default=1280, lo=1, hi=MAX_SIDE, integer=True),
-                  height=_number(obj, "height", where, default=720, lo=1, hi=MAX_SIDE, integer=True),
+                  fov_y_deg=number(obj, "fov_y_deg", where, default=45.0, lo=0, hi=180, lo_open=True, hi_open=True),
+                  width=number(obj, "width", where, default=1280, lo=1, hi=MAX_SIDE, integer=True),
+                  height=number(obj, "height", where, default=720, lo=1, hi=MAX_SIDE, integer=True),
                   near=near, far=far)
 
 
 def parse_light(obj, where) -> Light:
-    _check_keys(obj, LIGHT_KEYS, ("type", "position"), where)
+    check_keys(obj, LIGHT_KEYS, ("type", "position"), where)
     kind = obj["type"]
     if kind not in LIGHT_TYPES:
         (where / "type").fail(f"unknown light type {kind!r}{closest(kind, LIGHT_TYPES)}; "
@@ -349,27 +248,27 @@ def parse_light(obj, where) -> Light:
         if key not in LIGHT_KEYS_BY_TYPE[kind]:
             hint = " (directional lights take angular_size_deg)" if key == "size" else ""
             (where / key).fail(f"'{key}' does not apply to a {kind} light{hint}")
-    position = _vector(obj, "position", where)
-    near = _number(obj, "near", where, default=0.5, lo=0, lo_open=True)
-    far = _number(obj, "far", where, default=50.0, lo=near, lo_open=True)
+    position = vector(obj, "position", where)
+    near = number(obj, "near", where, default=0.5, lo=0, lo_open=True)
+    far = number(obj, "far", where, default=50.0, lo=near, lo_open=True)
     kwargs = dict(type=kind, position=position, near=near, far=far,
-                  resolution=_number(obj, "resolution", where, default=2048, lo=1, hi=MAX_SIDE, integer=True),
-                  intensity=_number(obj, "intensity", where, default=1.0, lo=0))
+                  resolution=number(obj, "resolution", where, default=2048, lo=1, hi=MAX_SIDE, integer=True),
+                  intensity=number(obj, "intensity", where, default=1.0, lo=0))
     if kind != "point":
-        target = _vector(obj, "target", where)
-        up = _vector(obj, "up", where, default=[0.0, 1.0, 0.0])
+        target = vector(obj, "target", where)
+        up = vector(obj, "up", where, default=[0.0, 1.0, 0.0])
         try:
             look_at_basis(position, target, up)
         except SceneError as exc:
             where.fail(str(exc))
         kwargs.update(target=target, up=up)
     if kind == "spot":
-        kwargs["fov_y_deg"] = _number(obj, "fov_y_deg", where, default=60.0, lo=0, hi=180, lo_open=True, hi_open=True)
+        kwargs["fov_y_deg"] = number(obj, "fov_y_deg", where, default=60.0, lo=0, hi=180, lo_open=True, hi_open=True)
     if kind == "directional":
-        kwargs["half_extent"] = _number(obj, "half_extent", where, default=10.0, lo=0, lo_open=True)
-        kwargs["angular_size_deg"] = _number(obj, "angular_size_deg", where, default=0.0, lo=0, hi=90, hi_open=True)
+        kwargs["half_extent"] = number(obj, "half_extent", where, default=10.0, lo=0, lo_open=True)
+        kwargs["angular_size_deg"] = number(obj, "angular_size_deg", where, default=0.0, lo=0, hi=90, hi_open=True)
     else:
-        kwargs["size"] = _number(obj, "size", where, default=0.0, lo=0)
+        kwargs["size"] = number(obj, "size", where, default=0.0, lo=0)
     return Light(**kwargs)
 
 
@@ -400,116 +299,19 @@ def parse_transform(value, where) -> np.ndarray:
         if abs(np.linalg.det(m[:3, :3])) == 0.0:
             where.fail("transform matrix is singular")
         return m
-    _check_keys(value, TRANSFORM_KEYS, (), where)
+    check_keys(value, TRANSFORM_KEYS, (), where)
     m = np.eye(4)
     scale = value.get("scale", 1.0)
     if isinstance(scale, (int, float)) and not isinstance(scale, bool):
-        s = np.full(3, _number(value, "scale", where, default=1.0))
+        s = np.full(3, number(value, "scale", where, default=1.0))
     else:
-        s = _vector(value, "scale", where)
+        s = vector(value, "scale", where)
     if np.any(s == 0):
         (where / "scale").fail("scale must not be zero")
-    rot = _rotation(*_vector(value, "rotate_deg", where, default=[0.0, 0.0, 0.0]))
+    rot = _rotation(*vector(value, "rotate_deg", where, default=[0.0, 0.0, 0.0]))
     m[:3, :3] = rot @ np.diag(s)
-    m[:3, 3] = _vector(value, "translate", where, default=[0.0, 0.0, 0.0])
+    m[:3, 3] = vector(value, "translate", where, default=[0.0, 0.0, 0.0])
     return m
-
-
-def make_primitive(kind, obj, where):
-    """Vertices and faces of a primitive, centred at the origin (see docs/scene-format.md)."""
-    import trimesh
-
-    if kind == "plane":
-        size = obj.get("size", 1.0)
-        if isinstance(size, list):
-            sx, sz = _vector(obj, "size", where, length=2)
-        else:
-            sx = sz = _number(obj, "size", where, default=1.0)
-        if sx <= 0 or sz <= 0:
-            (where / "size").fail(f"must be > 0, got {size!r}")
-        hx, hz = sx / 2, sz / 2
-        # One quad in XZ with normal +Y: counter-clockwise seen from above.
-        vertices = np.array([[-hx, 0, -hz], [-hx, 0, hz], [hx, 0, hz], [hx, 0, -hz]], dtype=np.float64)
-        faces = np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int64)
-        return vertices, faces
-    if kind == "box":
-        extents = _vector(obj, "extents", where, default=[1.0, 1.0, 1.0])
-        if np.any(extents <= 0):
-            (where / "extents").fail(f"must all be > 0, got {extents.tolist()}")
-        mesh = trimesh.creation.box(extents=extents)
-    else:
-        radius = _number(obj, "radius", where, default=1.0, lo=0, lo_open=True)
-        subdivisions = _number(obj, "subdivisions", where, default=3, lo=0, hi=MAX_SUBDIVISIONS, integer=True)
-        mesh = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
-    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
-
-
-def load_mesh_file(path: Path, where):
-    """Vertices and faces of any file trimesh reads; MeshError on anything unusable."""
-    import trimesh
-
-    if not path.is_file():
-        where.fail(f"mesh file not found: {path}", MeshError)
-    try:
-        loaded = trimesh.load(str(path), force="mesh", process=False)
-    except Exception as exc:  # trimesh raises many types for unreadable files
-        where.fail(f"cannot read mesh file {path}: {exc}".splitlines()[0], MeshError)
-    vertices = np.asarray(getattr(loaded, "vertices", np.zeros((0, 3))), dtype=np.float64)
-    faces = np.asarray(getattr(loaded, "faces", np.zeros((0, 3))), dtype=np.int64)
-    if len(faces) == 0 or len(vertices) == 0:
-        where.fail(f"mesh file {path} has no triangles", MeshError)
-    return vertices, faces
-
-
-def build_mesh(vertices, faces, world_from_object, albedo, smooth, name, where) -> Mesh:
-    """Validate, transform to world space and drop degenerate triangles of one mesh."""
-    import trimesh
-
-    vertices = np.asarray(vertices, dtype=np.float64)
-    faces = np.asarray(faces)
-    if vertices.ndim != 2 or vertices.shape[1] != 3:
-        where.fail(f"vertices must be (V, 3), got {vertices.shape}", MeshError)
-    if faces.ndim != 2 or faces.shape[1] != 3 or len(faces) == 0:
-        where.fail(f"faces must be a non-empty (F, 3) array, got {faces.shape}", MeshError)
-    bad = ~np.all(np.isfinite(vertices), axis=1)
-    if bad.any():
-        where.fail(f"vertex {int(np.flatnonzero(bad)[0])} is NaN or infinite "
-                   f"({int(bad.sum())} such vertices)", MeshError)
-    out_of_range = (faces < 0) | (faces >= len(vertices))
-    if out_of_range.any():
-        f = int(np.flatnonzero(out_of_range.any(axis=1))[0])
-        where.fail(f"triangle {f} has a vertex index out of range [0, {len(vertices)}): {faces[f].tolist()}",
-                   MeshError)
-    faces = faces.astype(np.int64)
-    world = vertices @ world_from_object[:3, :3].T + world_from_object[:3, 3]
-    if not np.all(np.isfinite(world)):
-        where.fail("vertices are not finite after the transform", MeshError)
-    # Degenerate triangles: repeated indices or (near-)zero area in world space.
-    e1 = world[faces[:, 1]] - world[faces[:, 0]]
-    e2 = world[faces[:, 2]] - world[faces[:, 0]]
-    e3 = world[faces[:, 2]] - world[faces[:, 1]]
-    area2 = np.linalg.norm(np.cross(e1, e2), axis=1)
-    longest2 = np.max(np.stack([np.sum(e * e, axis=1) for e in (e1, e2, e3)]), axis=0)
-    degenerate = (area2 <= DEGENERATE_AREA_REL * longest2) | (faces[:, 0] == faces[:, 1]) | \
-                 (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
-    kept = faces[~degenerate]
-    if len(kept) == 0:
-        where.fail(f"all {len(faces)} triangles are degenerate (zero area)", MeshError)
-    # Vertex normals and the watertight test need welded vertices (seams in OBJ files).
-    welded = trimesh.Trimesh(world, kept, process=True)
-    normals = np.asarray(welded.vertex_normals, dtype=np.float64)
-    # Map each original vertex to its welded normal through the nearest welded vertex.
-    vertex_normals = normals[_weld_map(world, np.asarray(welded.vertices))]
-    return Mesh(vertices=world, faces=kept, normals=vertex_normals, albedo=albedo, smooth=smooth, name=name,
-                watertight=bool(welded.is_watertight), degenerate_skipped=int(degenerate.sum()))
-
-
-def _weld_map(original, welded):
-    """Index of the welded vertex equal (to trimesh's merge tolerance) to each original vertex."""
-    from scipy.spatial import cKDTree
-
-    _, index = cKDTree(welded).query(original)
-    return index
 
 
 def parse_albedo(obj, where):
@@ -517,16 +319,16 @@ def parse_albedo(obj, where):
         return np.array([0.8, 0.8, 0.8], dtype=np.float32)
     value = obj["albedo"]
     if isinstance(value, (int, float)) and not isinstance(value, bool):
-        arr = np.full(3, _number(obj, "albedo", where, lo=0, hi=1))
+        arr = np.full(3, number(obj, "albedo", where, lo=0, hi=1))
     else:
-        arr = _vector(obj, "albedo", where)
+        arr = vector(obj, "albedo", where)
         if np.any(arr < 0) or np.any(arr > 1):
             (where / "albedo").fail(f"must be in [0, 1], got {arr.tolist()}")
     return arr.astype(np.float32)
 
 
 def parse_mesh(obj, where, base_dir: Path) -> Mesh:
-    _check_keys(obj, MESH_KEYS, (), where)
+    check_keys(obj, MESH_KEYS, (), where)
     if ("path" in obj) == ("primitive" in obj):
         where.fail("each mesh needs exactly one of 'path' or 'primitive'")
     if "primitive" in obj:
@@ -560,8 +362,8 @@ def parse_mesh(obj, where, base_dir: Path) -> Mesh:
 
 def scene_from_dict(data, source=None, base_dir=None) -> Scene:
     """Build a :class:`Scene` from the parsed JSON/TOML document (see docs/scene-format.md)."""
-    where = _Where(source)
-    _check_keys(data, TOP_KEYS, ("camera", "light", "meshes"), where)
+    where = Where(source)
+    check_keys(data, TOP_KEYS, ("camera", "light", "meshes"), where)
     camera = parse_camera(data["camera"], where / "camera")
     light = parse_light(data["light"], where / "light")
     meshes_obj = data["meshes"]
