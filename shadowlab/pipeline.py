@@ -10,20 +10,20 @@ import platform
 import time
 import warnings
 
+import numba
 import numpy as np
 
 from .vocab.constants import __version__
-from .core.buffers import render_gbuffer, render_shadow_map
-from .core.files import prepare_out_dir, save_json, save_npy, save_npz, save_png
 from .core.scene import Scene, describe_camera, describe_light
-from .core.shading import depth_to_gray8, shade, to_srgb8
+from .core.buffers import render_gbuffer, render_shadow_map
 from .core.techniques import visibility
+from .core.shading import depth_to_gray8, shade, to_srgb8
+from .core.files import prepare_out_dir, save_json, save_npy, save_npz, save_png
 
 
 def render(scene: Scene, technique: str = "hard", overrides: dict | None = None):
     """Run both passes and the technique; returns (sm, gb, vis, image, info dict)."""
     params = scene.technique_params(technique, overrides)
-    timings = {}
     t0 = time.perf_counter()
     sm = render_shadow_map(scene)
     t1 = time.perf_counter()
@@ -35,7 +35,7 @@ def render(scene: Scene, technique: str = "hard", overrides: dict | None = None)
     t3 = time.perf_counter()
     image = shade(scene, gb, vis)
     t4 = time.perf_counter()
-    timings.update(light_pass_s=t1 - t0, camera_pass_s=t2 - t1, visibility_s=t3 - t2, shading_s=t4 - t3)
+    timings = {"light_pass_s": t1 - t0, "camera_pass_s": t2 - t1, "visibility_s": t3 - t2, "shading_s": t4 - t3}
     for w in caught:
         warnings.warn(w.message, w.category, stacklevel=2)
     info = {"technique": technique, "params": params, "timings": timings,
@@ -45,8 +45,6 @@ def render(scene: Scene, technique: str = "hard", overrides: dict | None = None)
 
 def meta_for(scene: Scene, info: dict) -> dict:
     """Everything needed to reproduce a run: version, scene digest, parameters, seeds, timings."""
-    import numba
-
     return {
         "shadowlab_version": __version__,
         "scene": {"source": scene.source, "digest": scene.digest, "triangles": int(len(scene.triangles())),

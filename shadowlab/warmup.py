@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import time
 import warnings
-from .core.buffers import render_gbuffer, render_shadow_map
+
+from .vocab.params import TECHNIQUE_PARAMS
 from .core.scene import scene_from_dict
+from .core.buffers import render_gbuffer, render_shadow_map
+from .core.techniques import visibility
 from .core.shading import shade
-from .core.techniques import TECHNIQUE_PARAMS, visibility
 
 LIGHTS = (
     {"type": "spot", "position": [1.0, 3.0, 1.0], "target": [0.0, 0.0, 0.0], "resolution": 16, "size": 0.2},
@@ -22,7 +24,6 @@ LIGHTS = (
 
 def warmup() -> float:
     """Run every kernel once on tiny inputs; returns the seconds it took."""
-
     start = time.perf_counter()
     for light in LIGHTS:
         scene = scene_from_dict({

@@ -11,6 +11,7 @@ import pytest
 
 import shadowlab as sl
 from shadowlab import cli
+from shadowlab.cli.common import parse_set
 from shadowlab.vocab.errors import MeshError, ParameterError, ResourceError, SceneError, ShadowlabError
 
 BASE = {
@@ -250,8 +251,15 @@ def test_visibility_rejects_wrong_objects(tiny_buffers):
 CLI_CASES = [
     ("missing scene", ["render", "{tmp}/nope.json", "--out", "{tmp}/o"], "scene file not found"),
     ("unknown technique", ["render", "{scene}", "--technique", "pcff", "--out", "{tmp}/o"], "did you mean 'pcf'"),
-    ("bad --set", ["render", "{scene}", "-t", "pcf", "--set", "size", "--out", "{tmp}/o"], "--set expects key=value"),
+    ("bad --set", ["render", "{scene}", "-t", "pcf", "--set", "size", "--out", "{tmp}/o"],
+     "--set expects KEY=VALUE or TECHNIQUE.KEY=VALUE, got 'size'"),
     ("out of range --set", ["render", "{scene}", "-t", "pcf", "--set", "size=4", "--out", "{tmp}/o"], "pcf.size must be odd"),
+    ("--set of another technique", ["render", "{scene}", "-t", "pcf", "--set", "pcss.size=5", "--out", "{tmp}/o"],
+     "--set 'pcss.size=5' is for technique 'pcss' but --technique is 'pcf'"),
+    ("--set unknown parameter", ["render", "{scene}", "-t", "pcf", "--set", "pcf.sise=5", "--out", "{tmp}/o"],
+     "no parameter 'sise' (did you mean 'size'?)"),
+    ("export --set without --technique", ["export", "{scene}", "--set", "size=5", "--out", "{tmp}/o"],
+     "--set needs --technique"),
     ("out is a file", ["render", "{scene}", "--out", "{scene}"], "exists and is not a folder"),
     ("bad threads", ["render", "{scene}", "--threads", "0", "--out", "{tmp}/o"], "--threads must be in"),
 ]
@@ -267,6 +275,22 @@ def test_cli_bad_input_exits_2_with_one_line(case, tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1, err
     assert err.startswith("shadowlab: error: ") and words in err, err
+
+
+def test_one_set_parser_for_both_syntaxes():
+    """--set [TECHNIQUE.]KEY=VALUE: a bare KEY is --technique's; compare (no --technique) needs the prefix."""
+    items = ["size=5", "pcf.kernel=box", "receiver_plane=false", "radius= 2.5 "]
+    assert parse_set(items, "pcf") == {"pcf": {"size": 5, "kernel": "box", "receiver_plane": False, "radius": 2.5}}
+    assert parse_set(["pcf.size=5", "bias.constant_bias=0.01", "pcf.size=7"]) == {
+        "pcf": {"size": 7}, "bias": {"constant_bias": 0.01}}
+    assert parse_set(None, "hard") == {}
+    for items, technique, words in ((["size=5"], None, "names no technique"),
+                                    (["pcss.size=5"], "pcf", "is for technique 'pcss'"),
+                                    (["pcff.size=5"], None, "did you mean 'pcf'"),
+                                    (["=5"], "pcf", "--set expects"), (["pcf.size.x=5"], None, "--set expects"),
+                                    (["size=4"], "pcf", "pcf.size must be odd")):
+        with pytest.raises(ParameterError, match=words):
+            parse_set(items, technique)
 
 
 def test_cli_in_a_real_process_gives_one_line_and_status_2(tmp_path):

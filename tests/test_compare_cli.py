@@ -14,6 +14,11 @@ import matplotlib  # noqa: F401  (a peer CI installs: fail, never skip)
 from shadowlab.measure import metrics  # noqa: E402
 from shadowlab.core.buffers import render_gbuffer, render_shadow_map  # noqa: E402
 from shadowlab.cli import main  # noqa: E402
+from shadowlab.cli.common import parse_set  # noqa: E402
+from shadowlab.cli.measure import parse_sweep, parse_sweeps  # noqa: E402
+from shadowlab.measure.report import Sweep, plan_runs  # noqa: E402
+from shadowlab.vocab.errors import ParameterError  # noqa: E402
+from shadowlab.vocab.params import TECHNIQUE_PARAMS  # noqa: E402
 from shadowlab.demo import demo_scene_dict  # noqa: E402
 from shadowlab.core.files import save_json  # noqa: E402
 from shadowlab.measure.reference import reference_visibility  # noqa: E402
@@ -119,6 +124,7 @@ def test_reference_command(scene_file, tmp_path):
     (["--sweep", "bias.constant_bias=-1"], "constant_bias must be >="),
     (["--techniques", "hardd"], "unknown technique 'hardd'"),
     (["--set", "pcf.size=4"], None),            # even box size: rejected when the run is planned
+    (["--set", "size=5"], "names no technique"),  # compare runs many techniques: TECHNIQUE.KEY=VALUE
 ])
 def test_bad_arguments_are_one_line_errors(scene_file, tmp_path, capsys, args, message):
     rc = main(["compare", str(scene_file), "--out", str(tmp_path / "x"), "--no-progress", "--techniques",
@@ -129,3 +135,30 @@ def test_bad_arguments_are_one_line_errors(scene_file, tmp_path, capsys, args, m
     assert len(err.splitlines()) == 1 and err.startswith("shadowlab: error:")
     if message:
         assert message in err
+
+
+def test_plan_of_the_default_sweeps_and_the_sweep_syntax():
+    """No --sweep: the default sweeps; the text syntax parses to structured sweeps (no rendering here)."""
+    runs = plan_runs(list(TECHNIQUE_PARAMS), parse_sweeps(None), parse_set(["pcf.kernel=box", "bias.slope_bias=0.1"]))
+    labels = [r.label for r in runs]
+    assert labels[:len(TECHNIQUE_PARAMS)] == list(TECHNIQUE_PARAMS)
+    assert labels[len(TECHNIQUE_PARAMS):] == (
+        [f"bias[constant_bias={v}]" for v in ("0", "0.0001", "0.0003", "0.001", "0.003", "0.01", "0.03", "0.05")]
+        + [f"pcf[size={n}]" for n in (1, 3, 5, 7, 9)] + [f"pcss[filter_samples={n}]" for n in (4, 16, 64)])
+    by_label = {r.label: r for r in runs}
+    # The sweep's own fixed parameters win over --set; --set applies to base and sweep runs.
+    assert by_label["bias[constant_bias=0]"].params == {"slope_bias": 0, "max_bias": 0.05, "constant_bias": 0}
+    assert by_label["bias"].params == {"slope_bias": 0.1}
+    assert by_label["pcf[size=5]"].params == {"kernel": "box", "size": 5}
+    assert [r.reference for r in runs[:4]] == ["hard", "hard", "hard", "soft"]
+
+    assert parse_sweep(SWEEP_BIAS) == Sweep("bias", "constant_bias", (0, 0.001), {"slope_bias": 0})
+    assert parse_sweeps(["none"]) == [] and [r.label for r in plan_runs(["hard"], [])] == ["hard"]
+    unqualified = plan_runs(["hard", "pcf", "pcss"], [parse_sweep("size=1,3")])
+    assert [r.label for r in unqualified] == ["hard", "pcf", "pcss", "pcf[size=1]", "pcf[size=3]"]
+    # Structured sweeps may be plain tuples; every value is checked before any rendering.
+    assert len(plan_runs(["pcf"], [("pcf", "size", [1, 3])])) == 3
+    with pytest.raises(ParameterError, match="sweep 'pcf.size=1,4'.*pcf.size must be odd"):
+        plan_runs(["pcf"], [("pcf", "size", [1, 4])])
+    with pytest.raises(ParameterError, match="none of the techniques hard has a parameter 'size'"):
+        plan_runs(["hard"], [parse_sweep("size=1,3")])

@@ -103,12 +103,13 @@ def test_toml_and_json_give_the_same_scene(tmp_path):
     assert sl.load_scene(tmp_path / "s.toml").digest == sl.load_scene(tmp_path / "s.json").digest
 
 
-def test_set_overrides_scene_params_and_is_recorded(tmp_path):
+@pytest.mark.parametrize("item", ["size=7", "pcf.size=7"])
+def test_set_overrides_scene_params_and_is_recorded(tmp_path, item):
     path = small_scene_file(tmp_path)
     data = json.loads(path.read_text())
     data["params"] = {"pcf": {"size": 5, "kernel": "box"}}
     path.write_text(json.dumps(data))
-    assert cli.main(["render", str(path), "-t", "pcf", "--set", "size=7", "--out", str(tmp_path / "o")]) == 0
+    assert cli.main(["render", str(path), "-t", "pcf", "--set", item, "--out", str(tmp_path / "o")]) == 0
     meta = json.loads((tmp_path / "o" / "meta.json").read_text())
     assert meta["params"]["size"] == 7 and meta["params"]["kernel"] == "box"
 

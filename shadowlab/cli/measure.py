@@ -1,17 +1,25 @@
-"""The ``reference`` and ``compare`` subcommands (registered by shadowlab.cli through COMMAND_MODULES).
+"""``shadowlab reference`` and ``shadowlab compare``, and the text syntax of compare's flags.
 
 ``shadowlab reference SCENE --samples 256 --out DIR`` writes ``reference_hard.npy`` (one ray
 to the light centre) and ``reference_soft.npy`` (``samples`` stratified rays over the area
 light), both (H, W) float32 with the conventions of ``visibility.npy``, and
 ``reference.json`` (rays, seconds, rays per second). With ``--shading`` it also runs the
-approximation study (shadowlab.refshading) for each ``--brdf``: ``approx_full_<brdf>.npy``
-(visibility inside the integral), ``approx_split_<brdf>.npy`` (normalised visibility x
-unshadowed), ``approx_error_<brdf>.npy`` (split - full), ``approx_error_<brdf>.png`` and a
-summary in reference.json.
+approximation study (shadowlab.measure.refshading) for each ``--brdf``:
+``approx_full_<brdf>.npy`` (visibility inside the integral), ``approx_split_<brdf>.npy``
+(normalised visibility x unshadowed), ``approx_error_<brdf>.npy`` (split - full),
+``approx_error_<brdf>.png`` and a summary in reference.json.
 
 ``shadowlab compare SCENE --out DIR [--techniques a,b] [--sweep SPEC ...] [--set T.K=V ...]``
-writes the report described in shadowlab.report (sweep syntax there; ``--sweep none`` runs
-no sweep, no ``--sweep`` runs the default sweeps).
+writes the report described in shadowlab.measure.report.
+
+* ``--techniques``: comma-separated names, or ``all`` (the default).
+* ``--sweep TECHNIQUE.KEY=V1,V2,...`` (``KEY=V1,...`` alone applies to every selected
+  technique that has KEY), optionally followed by ``+KEY=VALUE`` fixed parameters of that
+  sweep only, e.g. ``bias.constant_bias=0,0.001,0.01+slope_bias=0``; repeatable.
+  ``--sweep none`` runs no sweep; no ``--sweep`` runs report.DEFAULT_SWEEPS.
+* ``--set TECHNIQUE.KEY=VALUE``: a parameter of every run of a technique (base and sweeps).
+
+Values are JSON literals where they parse, else strings.
 """
 from __future__ import annotations
 
@@ -19,34 +27,91 @@ import re
 import time
 from dataclasses import replace
 
-from ..vocab.errors import ParameterError
+import numpy as np
+
 from ..vocab.constants import MAX_SIDE
+from ..vocab.errors import ParameterError, closest
+from ..vocab.params import TECHNIQUE_PARAMS
 from ..core.scene import load_scene
 from ..core.buffers import render_gbuffer
-from .common import apply_threads
 from ..core.files import prepare_out_dir, save_json, save_npy, save_png
 from ..measure.raytrace import RayCaster
 from ..measure.reference import reference_visibility
-from ..measure.refshading import BRDFS
-from ..measure.refshading import approximation_summary, reference_shading
-from ..measure.report import parse_set, parse_techniques, plan_runs, run_compare, write_compare
+from ..measure.refshading import BRDFS, approximation_summary, reference_shading
+from ..measure.plots import error_picture
+from ..measure.report import Sweep, plan_runs, run_compare, write_compare
+from .common import add_out, add_scene, add_set, add_threads, apply_threads, parse_set, parse_value
 
 DEFAULT_SAMPLES = 256
+# [TECHNIQUE.]KEY=V1,V2,...
+_SWEEP_HEAD = re.compile(r"\s*(?:([A-Za-z_]\w*)\.)?([A-Za-z_]\w*)\s*=(.+)")
 
 
-def _size(text):
+# ---------------------------------------------------------------------------------------
+# Flag syntax
+
+
+def parse_size(text):
+    """``--size WxH`` -> (width, height)."""
     m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text or "")
     if not m:
         raise ParameterError(f"--size expects WIDTHxHEIGHT, e.g. 320x180, got '{text}'")
     return int(m.group(1)), int(m.group(2))
 
 
+def parse_line(text):
+    """``--line R0,C0,R1,C1`` -> ((r0, c0), (r1, c1)); None -> None."""
+    if text is None:
+        return None
+    try:
+        r0, c0, r1, c1 = (float(p) for p in text.split(","))
+    except ValueError:
+        raise ParameterError(f"--line expects ROW0,COL0,ROW1,COL1 (pixels), got '{text}'") from None
+    return (r0, c0), (r1, c1)
+
+
+def parse_techniques(text) -> list:
+    """``--techniques``: 'hard,pcf' -> checked list of names; None or 'all' = every technique."""
+    if text is None or text == "all":
+        return list(TECHNIQUE_PARAMS)
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise ParameterError("--techniques needs at least one technique name")
+    for n in names:
+        if n not in TECHNIQUE_PARAMS:
+            raise ParameterError(f"--techniques: unknown technique '{n}'{closest(n, TECHNIQUE_PARAMS)}; "
+                                 f"choose from {', '.join(TECHNIQUE_PARAMS)}")
+    return list(dict.fromkeys(names))
+
+
+def parse_sweep(spec: str) -> Sweep:
+    """One ``--sweep`` specification (module docstring) -> a :class:`Sweep` (checked by plan_runs)."""
+    head, *extras = spec.split("+")
+    m = _SWEEP_HEAD.fullmatch(head)
+    if not m:
+        raise ParameterError(f"--sweep expects [TECHNIQUE.]KEY=V1,V2,... got '{spec}'")
+    fixed = {}
+    for extra in extras:
+        if "=" not in extra:
+            raise ParameterError(f"--sweep '{spec}': fixed parameters are +KEY=VALUE, got '+{extra}'")
+        k, v = extra.split("=", 1)
+        fixed[k.strip()] = parse_value(v)
+    values = tuple(parse_value(v) for v in m.group(3).split(",") if v.strip())
+    return Sweep(m.group(1), m.group(2), values, fixed)
+
+
+def parse_sweeps(specs):
+    """Every ``--sweep``: None (no flag) = the default sweeps; 'none' items are dropped."""
+    if specs is None:
+        return None
+    return [parse_sweep(s) for s in specs if s.strip().lower() != "none"]
+
+
 def load_with_overrides(args):
     """The scene of ``args.scene`` with --size and --map-resolution applied."""
-
     scene = load_scene(args.scene)
     if args.size:
-        w, h = _size(args.size)
+        w, h = parse_size(args.size)
         if not (1 <= w <= MAX_SIDE and 1 <= h <= MAX_SIDE):
             raise ParameterError(f"--size sides must be in [1, {MAX_SIDE}], got {args.size}")
         scene = replace(scene, camera=replace(scene.camera, width=w, height=h))
@@ -62,26 +127,14 @@ def _check_samples(args):
         raise ParameterError(f"--samples must be >= 1, got {args.samples}")
 
 
-def _common(p):
-    p.add_argument("scene", help="scene file (.json or .toml)")
-    p.add_argument("--out", "-o", required=True, help="output folder")
-    p.add_argument("--samples", type=int, default=DEFAULT_SAMPLES,
-                   help=f"soft-reference rays per pixel (default {DEFAULT_SAMPLES}; a square number stratifies best)")
-    p.add_argument("--seed", type=int, default=0, help="reference jitter seed (default 0)")
-    p.add_argument("--size", metavar="WxH", help="override the camera's image size")
-    p.add_argument("--map-resolution", type=int, metavar="R", help="override the shadow-map resolution")
-    p.add_argument("--threads", type=int, help="Numba threads (default: all cores)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+# ---------------------------------------------------------------------------------------
+# Commands
 
 
 def cmd_reference(args):
-    import numpy as np
-
-
     apply_threads(args)
     _check_samples(args)
     brdfs = [b.strip() for b in args.brdf.split(",") if b.strip()]
-
     for b in brdfs:
         if b not in BRDFS:
             raise ParameterError(f"--brdf: unknown BRDF '{b}'; choose from {', '.join(BRDFS)}")
@@ -98,7 +151,6 @@ def cmd_reference(args):
     meta = {"scene": scene.source, "digest": scene.digest, "samples": args.samples, "seed": args.seed,
             "stats": stats, "approximation": {}}
     if args.shading:
-
         for b in brdfs:
             st = {}
             res = reference_shading(scene, gb, samples=args.samples, seed=args.seed, brdf=b,
@@ -121,43 +173,13 @@ def cmd_reference(args):
     return 0
 
 
-def error_picture(error, mask, scale=None):
-    """uint8 RGB picture of a signed error: red = positive, blue = negative, white = 0."""
-    import numpy as np
-
-    e = np.asarray(error, dtype=np.float64)
-    m = np.asarray(mask, dtype=bool)
-    s = scale or (float(np.abs(e[m]).max()) if m.any() else 0.0) or 1.0
-    t = np.clip(e / s, -1.0, 1.0)
-    rgb = np.ones(e.shape + (3,))
-    pos, neg = np.clip(t, 0, 1), np.clip(-t, 0, 1)
-    rgb[..., 1] -= pos + neg
-    rgb[..., 2] -= pos
-    rgb[..., 0] -= neg
-    rgb[~m] = 0.2
-    return np.round(np.clip(rgb, 0, 1) * 255).astype(np.uint8)
-
-
-def _line(text):
-    if text is None:
-        return None
-    parts = text.split(",")
-    try:
-        r0, c0, r1, c1 = (float(p) for p in parts)
-    except ValueError:
-        raise ParameterError(f"--line expects ROW0,COL0,ROW1,COL1 (pixels), got '{text}'") from None
-    return (r0, c0), (r1, c1)
-
-
 def cmd_compare(args):
-
     apply_threads(args)
     _check_samples(args)
     techniques = parse_techniques(args.techniques)
     fixed = parse_set(args.set)
-    sweeps = None if args.sweep is None else [s for s in args.sweep if s.strip().lower() != "none"]
-    runs = plan_runs(techniques, sweeps, fixed)
-    line = _line(args.line)
+    runs = plan_runs(techniques, parse_sweeps(args.sweep), fixed)
+    line = parse_line(args.line)
     scene = load_with_overrides(args)
     if args.contact is not None:
         names = [m.name for m in scene.meshes]
@@ -174,9 +196,26 @@ def cmd_compare(args):
     return 0
 
 
-def register(subparsers):
+# ---------------------------------------------------------------------------------------
+# Registration
+
+
+def _reference_flags(p):
+    add_scene(p)
+    add_out(p)
+    p.add_argument("--samples", type=int, default=DEFAULT_SAMPLES,
+                   help=f"soft-reference rays per pixel (default {DEFAULT_SAMPLES}; a square number stratifies best)")
+    p.add_argument("--seed", type=int, default=0, help="reference jitter seed (default 0)")
+    p.add_argument("--size", metavar="WxH", help="override the camera's image size")
+    p.add_argument("--map-resolution", type=int, metavar="R", help="override the shadow-map resolution")
+    add_threads(p)
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def register(subparsers) -> None:
+    """Add the ``reference`` and ``compare`` subcommands."""
     p = subparsers.add_parser("reference", help="ray-traced reference visibility (hard and soft)")
-    _common(p)
+    _reference_flags(p)
     p.add_argument("--shading", action="store_true",
                    help="also compare shading with visibility inside the integral vs the split approximation")
     p.add_argument("--brdf", default="lambert,blinn_phong", help="BRDFs of --shading (default lambert,blinn_phong)")
@@ -186,13 +225,12 @@ def register(subparsers):
 
     p = subparsers.add_parser("compare", help="every technique and sweep against the reference: report, "
                                               "contact sheet and plots")
-    _common(p)
+    _reference_flags(p)
     p.add_argument("--techniques", help="comma-separated techniques (default: all)")
     p.add_argument("--sweep", action="append", metavar="SPEC",
-                   help="TECHNIQUE.KEY=V1,V2,...[+KEY=VALUE...], repeatable; 'none' = no sweeps "
+                   help="[TECHNIQUE.]KEY=V1,V2,...[+KEY=VALUE...], repeatable; 'none' = no sweeps "
                         "(default: the bias trade-off and PCF/PCSS tap counts)")
-    p.add_argument("--set", action="append", metavar="TECHNIQUE.KEY=VALUE",
-                   help="parameter of every run of a technique, repeatable")
+    add_set(p, per_technique=True)
     p.add_argument("--line", metavar="R0,C0,R1,C1", help="penumbra-profile line in pixels (default: automatic)")
     p.add_argument("--contact", metavar="CASTER[@RECEIVER]", help="meshes of the contact-gap measurement "
                                                                   "(default: automatic)")

@@ -8,29 +8,29 @@ CLI prints as one line with exit status 2. See docs/oracle.md.
 """
 from __future__ import annotations
 
-from ..measure.oracle import DEFAULT_MAX_FRACTION, DEFAULT_REFERENCE_SAMPLES, DEFAULT_TOLERANCE, KINDS
-from .common import apply_threads, parse_set
-from ..measure.oracle import export_scene
 from ..core.scene import load_scene
-from ..measure.oracle import run_check
+from ..measure.oracle import (DEFAULT_MAX_FRACTION, DEFAULT_REFERENCE_SAMPLES, DEFAULT_TOLERANCE, KINDS,
+                              export_scene, run_check)
+from .common import (SCENE_HELP, add_out, add_scene, add_set, add_technique, add_threads, apply_threads,
+                     technique_overrides)
 
 
-def cmd_export(args):
-
+def cmd_export(args) -> int:
     apply_threads(args)
+    overrides = technique_overrides(args)
     scene = load_scene(args.scene)
-    written = export_scene(scene, args.out, technique=args.technique, overrides=parse_set(args.set))
+    written = export_scene(scene, args.out, technique=args.technique, overrides=overrides)
     print(f"exported {len(scene.triangles())} triangles, camera {scene.camera.width}x{scene.camera.height}, "
           f"{scene.light.type} light {scene.light.resolution}^2 -> " + ", ".join(str(p) for p in written))
     return 0
 
 
-def cmd_check(args):
-
+def cmd_check(args) -> int:
     apply_threads(args)
+    overrides = technique_overrides(args)
     scene = load_scene(args.scene)
     result = run_check(scene, args.theirs, technique=args.technique, kind=args.kind, conventions=args.convention,
-                       auto=args.auto, array=args.array, overrides=parse_set(args.set), tolerance=args.tolerance,
+                       auto=args.auto, array=args.array, overrides=overrides, tolerance=args.tolerance,
                        max_fraction=args.max_fraction, reference_samples=args.reference_samples, out_dir=args.out)
     for line in result.lines:
         print(line)
@@ -38,23 +38,23 @@ def cmd_check(args):
     return result.exit_status
 
 
-def register(subparsers):
+def register(subparsers) -> None:
     """Add the ``export`` and ``check`` subcommands."""
     p = subparsers.add_parser("export", help="write the scene as shadowlab rasterizes it (glb, obj) and its "
                               "matrices and parameters (cameras.json), for another renderer")
-    p.add_argument("scene", help="scene file (.json or .toml)")
-    p.add_argument("--out", "-o", required=True, help="output folder")
-    p.add_argument("--technique", "-t", help="technique whose --set parameters to apply (all techniques' "
-                   "parameters are exported)")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="technique parameter, repeatable")
-    p.add_argument("--threads", type=int, help="Numba threads (default: all cores)")
+    add_scene(p)
+    add_out(p)
+    add_technique(p, default=None, help="technique whose --set parameters to apply (all techniques' "
+                  "parameters are exported)")
+    add_set(p)
+    add_threads(p)
     p.set_defaults(func=cmd_export)
 
     p = subparsers.add_parser("check", help="compare another renderer's buffer with shadowlab's; exit 0 agree, "
                               "1 differ, 2 bad input")
-    p.add_argument("scene", help="scene file (.json or .toml) both renderers drew")
+    add_scene(p, help=SCENE_HELP + " both renderers drew")
     p.add_argument("--theirs", required=True, help="their buffer: .npy, .npz, .png (8/16-bit), .tif/.tiff, .exr")
-    p.add_argument("--technique", "-t", default="hard", help="shadowlab technique to compare with (default: hard)")
+    add_technique(p, help="shadowlab technique to compare with (default: hard)")
     p.add_argument("--kind", default="visibility", choices=KINDS,
                    help="visibility (1 = lit), depth (camera window depth) or shadow_map (light depth); "
                         "default visibility")
@@ -64,7 +64,7 @@ def register(subparsers):
     p.add_argument("--auto", action="store_true", help="try the plausible conventions, report the best fit and "
                    "judge with it")
     p.add_argument("--array", help="array name in an .npz, or channel name in an .exr")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE", help="technique parameter, repeatable")
+    add_set(p)
     p.add_argument("--tolerance", type=float, help="per-pixel tolerance (visibility units or window depth); "
                    f"default {DEFAULT_TOLERANCE['visibility']:g} for visibility, {DEFAULT_TOLERANCE['depth']:g} "
                    f"for depths")
@@ -73,7 +73,6 @@ def register(subparsers):
     p.add_argument("--reference-samples", type=int, default=DEFAULT_REFERENCE_SAMPLES,
                    help="light samples per pixel of the ray-traced reference for soft techniques (hard ones use "
                         f"1 ray); 0 skips it (default {DEFAULT_REFERENCE_SAMPLES})")
-    p.add_argument("--out", "-o", default="shadowlab-check", help="folder for check.json and check.png "
-                   "(default: shadowlab-check)")
-    p.add_argument("--threads", type=int, help="Numba threads (default: all cores)")
+    add_out(p, default="shadowlab-check", help="folder for check.json and check.png (default: shadowlab-check)")
+    add_threads(p)
     p.set_defaults(func=cmd_check)
