@@ -1,14 +1,11 @@
 """shadowlab.core.lightspace: the light-space lookups (Numba device functions called from
 Python) against independent NumPy projections.
 
-The module is being moved from plain-array arguments (``views, views_inv, proj, ltype, ...``
-built by ``light_arrays``) to one ``LightSpace`` record (``light_space(sm)``); the small
-adapter ``Lookups`` below calls whichever signature the module has, so these tests check
-the behaviour, not the calling convention.
+Every lookup takes the light as one ``LightSpace`` record (``light_space(sm)``); ``Lookups``
+below binds a record to a light and holds the independent NumPy versions.
 """
 from __future__ import annotations
 
-import inspect
 import math
 
 import numpy as np
@@ -26,13 +23,8 @@ SETTINGS = settings(max_examples=40, deadline=None)
 RES = 64
 
 
-def _takes_record(fn) -> bool:
-    py = getattr(fn, "py_func", fn)
-    return next(iter(inspect.signature(py).parameters)) == "light"
-
-
 class Lookups:
-    """A shadow-map light and the lightspace functions bound to it (either calling convention)."""
+    """A shadow-map light and the lightspace functions bound to its LightSpace record."""
 
     def __init__(self, light: Light, resolution: int = RES):
         self.light = light
@@ -49,33 +41,24 @@ class Lookups:
         self.proj = np.ascontiguousarray(light.clip_from_view, dtype=np.float64)
         self.ltype = LIGHT_TYPE_CODES[light.type]
         self.pos = np.asarray(light.position, dtype=np.float64)
-        self.record = lightspace.light_space(self.sm) if hasattr(lightspace, "light_space") else None
+        self.record = lightspace.light_space(self.sm)
 
     def face_of_point(self, x, y, z):
-        f = lightspace.face_of_point
-        return f(self.record, x, y, z) if _takes_record(f) else f(self.ltype, self.pos, x, y, z)
+        return lightspace.face_of_point(self.record, x, y, z)
 
     def project(self, face, x, y, z):
-        f = lightspace.project_in_face
-        return f(self.record, face, x, y, z) if _takes_record(f) else f(self.views, self.proj, face, self.R, x, y, z)
+        return lightspace.project_in_face(self.record, face, x, y, z)
 
     def texel_ray(self, face, u, v):
-        f = lightspace.texel_ray
-        return f(self.record, face, u, v) if _takes_record(f) else \
-            f(self.views_inv, self.proj, self.ltype, face, self.R, u, v)
+        return lightspace.texel_ray(self.record, face, u, v)
 
     def resolve(self, face, u, v, locate=False):
         f = lightspace.locate_texel if locate else lightspace.resolve_texel
-        return f(self.record, face, u, v) if _takes_record(f) else \
-            f(self.views, self.views_inv, self.proj, self.ltype, face, self.R, u, v)
+        return f(self.record, face, u, v)
 
     def receiver_depth(self, face, u, v, tap_face, p, n, use_plane, linear):
-        f = lightspace.receiver_depth_at_tap
         p, n = tuple(map(float, p)), tuple(map(float, n))
-        if _takes_record(f):
-            return f(self.record, face, u, v, tap_face, p, n, use_plane, linear)
-        return f(self.views, self.views_inv, self.proj, self.ltype, self.R, face, u, v, tap_face, *p, *n,
-                 use_plane, linear)
+        return lightspace.receiver_depth_at_tap(self.record, face, u, v, tap_face, p, n, use_plane, linear)
 
     # Independent NumPy versions -----------------------------------------------------------
 
@@ -374,11 +357,7 @@ def test_receiver_depth_is_nan_behind_the_tap_face():
 def test_plane_depth_along_ray(values):
     p, n, o, d = (np.array(values[i:i + 3]) for i in range(0, 12, 3))
     assume(np.linalg.norm(n) > 0.1 and np.linalg.norm(d) > 0.1)
-    f = lightspace.plane_depth_along_ray
-    if len(inspect.signature(f.py_func).parameters) == 4:  # (p, n, o, d) as (x, y, z) tuples
-        hx, hy, hz, ok = f(*(tuple(map(float, a)) for a in (p, n, o, d)))
-    else:
-        hx, hy, hz, ok = f(*p, *n, *o, *d)
+    hx, hy, hz, ok = lightspace.plane_depth_along_ray(*(tuple(map(float, a)) for a in (p, n, o, d)))
     denom = n[0] * d[0] + n[1] * d[1] + n[2] * d[2]
     assume(not 0.5e-12 < abs(denom) < 2e-12)
     if abs(denom) < 1e-12:
