@@ -1,4 +1,5 @@
-"""shadowlab.measure.metrics on synthetic inputs whose answers are known by construction."""
+"""shadowlab.measure.metrics and shadowlab.measure.masks on synthetic inputs whose answers are known
+by construction."""
 from __future__ import annotations
 
 import math
@@ -6,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from shadowlab.measure import metrics
+from shadowlab.measure import masks, metrics
 from shadowlab.core.buffers import GBuffer, render_shadow_map
 from shadowlab.core.scene import scene_from_dict
 
@@ -100,7 +101,7 @@ def test_in_light_frustum_matches_spot_cone():
     scene = light_scene(SPOT_DOWN)
     sm = render_shadow_map(scene)
     gb = floor_gbuffer(h=81, w=81, dx=0.1, x0=-4.0, z0=-4.0)
-    inside = metrics.in_light_frustum(gb, sm)
+    inside = masks.in_light_frustum(gb, sm)
     half = LIGHT_HEIGHT * math.tan(math.radians(SPOT_FOV / 2))
     x, z = gb.position[..., 0].astype(float), gb.position[..., 2].astype(float)
     expected = (np.abs(x) < half) & (np.abs(z) < half)
@@ -112,16 +113,16 @@ def test_in_light_frustum_matches_spot_cone():
 def test_in_light_frustum_depth_range():
     light = dict(DIRECTIONAL_DOWN, far=LIGHT_HEIGHT - 1.0)   # the floor lies beyond the far plane
     sm = render_shadow_map(light_scene(light))
-    assert not metrics.in_light_frustum(floor_gbuffer(), sm).any()
+    assert not masks.in_light_frustum(floor_gbuffer(), sm).any()
     sm = render_shadow_map(light_scene(DIRECTIONAL_DOWN))
-    assert metrics.in_light_frustum(floor_gbuffer(), sm).all()
+    assert masks.in_light_frustum(floor_gbuffer(), sm).all()
 
 
 def test_excluded_pixels_do_not_count():
     """Outside the spot frustum a technique says lit; the reference may say shadowed: not a leak."""
     sm = render_shadow_map(light_scene(SPOT_DOWN))
     gb = floor_gbuffer(h=81, w=81, dx=0.1, x0=-4.0, z0=-4.0)
-    inside = metrics.in_light_frustum(gb, sm)
+    inside = masks.in_light_frustum(gb, sm)
     ref = np.where(inside, 1.0, 0.0)
     vis = np.ones_like(ref)
     m = metrics.compare(vis, ref, gb, sm)

@@ -18,8 +18,8 @@ from shadowlab import render_gbuffer, render_shadow_map, visibility
 from shadowlab.cli import main
 from shadowlab.vocab.errors import ParameterError, ShadowlabError
 from shadowlab.measure.oracle import (BufferFileError, Convention, DepthFrame, LoadedBuffer, export_scene,
-                              load_buffer, load_exported_triangles, parse_convention, regions, run_check,
-                              select_channel, shift_matrix, shifted_shadow_map, to_shadowlab)
+                                      load_buffer, load_exported_triangles, parse_convention, regions, run_check,
+                                      select_channel, shift_matrix, shifted_shadow_map, to_shadowlab)
 from shadowlab.core.raster import rasterize
 from shadowlab.core.scene import load_scene
 from shadowlab.core.techniques import poisson_disk, vogel_disk

@@ -7,10 +7,13 @@ plain dict of floats / lists / None (None = undefined: no pixel of that class).
 
 Pixel set (the "valid" pixels every metric uses)
 -------------------------------------------------
+:func:`shadowlab.measure.masks.valid_pixels`, the home of every pixel mask:
+
 * covered: ``gb.mask`` (a surface was drawn) and both images finite;
-* inside the light frustum (:func:`in_light_frustum`, only when ``sm`` is given): the
-  technique kernels call every point outside the shadow camera's frustum lit, while the
-  reference has no frustum, so those pixels say nothing about the technique;
+* inside the light frustum (:func:`~shadowlab.measure.masks.in_light_frustum`, only when
+  ``sm`` is given): the technique kernels call every point outside the shadow camera's
+  frustum lit, while the reference has no frustum, so those pixels say nothing about the
+  technique;
 * facing the light (only when ``sm`` is given and ``facing_only``): geometric n.l > 0.
   A surface facing away is unlit in any shading, so its visibility cannot show; the
   reference calls it shadowed, most techniques agree only by accident.
@@ -33,7 +36,8 @@ Metrics
   over the true penumbra.
 * ``edge_mae``/``edge_rmse``/``edge_misclassified``: over the band of EDGE_BAND_PX pixels
   around the true shadow boundary (pixels whose binarised reference differs from a
-  4-neighbour's), the aliasing-prone region.
+  4-neighbour's, :func:`~shadowlab.measure.masks.shadow_boundary`, grown by a square),
+  the aliasing-prone region.
 * ``penumbra_width`` (:func:`transition_width` along :func:`profile`): 10%-90% width in
   world units along a given image line, for the technique and the reference.
 """
@@ -43,13 +47,15 @@ import math
 
 import numpy as np
 
+from ..vocab.constants import DIRECTIONAL, LIGHT_TYPE_CODES, POINT
 from ..vocab.errors import ParameterError
+from .masks import DARK_THRESHOLD, cube_faces, dilate, shadow_boundary, valid_pixels
+# Also read as metrics.* by report.py, plots.py and docs/make_lecture_figures.py (masks.py is their home).
+from .masks import in_light_frustum, light_space  # noqa: F401
 
 #: A reference value within this of 1 (0) counts as fully lit (fully shadowed). Reference
 #: visibility is a fraction k / N of rays, so any eps < 1 / N separates the classes exactly.
 REF_EPS = 1e-6
-#: A technique's visibility below this is a "shadowed" decision, at or above it "lit".
-DARK_THRESHOLD = 0.5
 #: Half width, in pixels, of the band around true shadow boundaries (edge-aliasing error).
 EDGE_BAND_PX = 2
 #: Bin edges of geometric n.l for the acne-by-orientation table (0 = grazing, 1 = head-on).
@@ -58,82 +64,6 @@ NDOTL_BIN_EDGES = (0.0, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0)
 MONOTONE_SLACK = 1.3
 #: Profile levels of the penumbra width: the 10% and 90% crossings.
 WIDTH_LEVELS = (0.1, 0.9)
-
-
-# ---------------------------------------------------------------------------------------
-# Light space
-
-
-def _cube_faces(d: np.ndarray) -> np.ndarray:
-    """GL cube face (+X -X +Y -Y +Z -Z = 0..5) of each direction (..., 3); ties as lightspace.cube_face_of."""
-    ax, ay, az = np.abs(d[..., 0]), np.abs(d[..., 1]), np.abs(d[..., 2])
-    face = np.where(d[..., 2] >= 0.0, 4, 5)
-    face = np.where((ay >= az), np.where(d[..., 1] >= 0.0, 2, 3), face)
-    face = np.where((ax >= ay) & (ax >= az), np.where(d[..., 0] >= 0.0, 0, 1), face)
-    return face
-
-
-def light_space(gb, sm) -> dict:
-    """Project every G-buffer position into the shadow map (float64, the kernels' formulas).
-
-    Returns a dict of (H, W) arrays: ``face`` (int), ``u``, ``v`` (texel units, centres at
-    +0.5, v grows downwards), ``depth`` (window depth in that face), ``linear_depth``
-    (world units along the face's view axis), ``w_positive`` (bool: in front of the
-    light's camera), ``to_light`` ((H, W, 3) unit world vector towards the light) and
-    ``texel_world`` (world width of one texel at the pixel's depth).
-    """
-    pos = np.asarray(gb.position, dtype=np.float64)
-    views = np.asarray(sm.light_view, dtype=np.float64)
-    proj = np.asarray(sm.light_proj, dtype=np.float64)
-    light_pos = np.asarray(sm.position, dtype=np.float64)
-    res = sm.resolution
-    if sm.light_type == "point":
-        face = _cube_faces(pos - light_pos)
-    else:
-        face = np.zeros(pos.shape[:2], dtype=np.int64)
-    m = views[face]                                            # (H, W, 4, 4)
-    vp = np.einsum("hwij,hwj->hwi", m[..., :3], pos) + m[..., 3]   # (x, y, z, 1) in view space
-    clip = np.einsum("ij,hwj->hwi", proj, vp)
-    cw = clip[..., 3]
-    w_positive = cw > 0.0
-    safe = np.where(w_positive, cw, 1.0)
-    u = (clip[..., 0] / safe + 1.0) * 0.5 * res
-    v = (1.0 - clip[..., 1] / safe) * 0.5 * res
-    depth = 0.5 * clip[..., 2] / safe + 0.5
-    lin = -vp[..., 2]
-    if sm.light_type == "directional":
-        to_light = np.broadcast_to(np.linalg.inv(views[0])[:3, 2], pos.shape).copy()
-        texel = np.full(pos.shape[:2], sm.texel_world_size)
-    else:
-        d = light_pos - pos
-        n = np.linalg.norm(d, axis=-1, keepdims=True)
-        to_light = d / np.where(n > 0.0, n, 1.0)
-        texel = sm.texel_world_size * np.maximum(lin, 0.0)
-    return {"face": face, "u": u, "v": v, "depth": depth, "linear_depth": lin, "w_positive": w_positive,
-            "to_light": to_light, "texel_world": texel}
-
-
-def in_light_frustum(gb, sm, ls=None) -> np.ndarray:
-    """(H, W) bool: covered pixels whose surface point lies inside the light's frustum.
-
-    Inside = in front of the light camera, window depth in [0, 1] (between near and far)
-    and, for spot/directional lights, (u, v) on the map. A point light's cube covers every
-    direction, so only the depth range applies. The technique kernels treat the
-    complement as lit. ``ls``: a precomputed :func:`light_space` result.
-    """
-    ls = light_space(gb, sm) if ls is None else ls
-    inside = np.asarray(gb.mask, dtype=bool) & ls["w_positive"] & (ls["depth"] >= 0.0) & (ls["depth"] <= 1.0)
-    if sm.light_type != "point":
-        res = sm.resolution
-        inside &= (ls["u"] >= 0.0) & (ls["u"] < res) & (ls["v"] >= 0.0) & (ls["v"] < res)
-    return inside
-
-
-def n_dot_l(gb, sm, ls=None) -> np.ndarray:
-    """(H, W) geometric normal . unit direction to the light (0 on background)."""
-    ls = light_space(gb, sm) if ls is None else ls
-    out = np.sum(np.asarray(gb.geometric_normal, dtype=np.float64) * ls["to_light"], axis=-1)
-    return np.where(gb.mask, out, 0.0)
 
 
 # ---------------------------------------------------------------------------------------
@@ -151,48 +81,6 @@ def _mae_rmse(err, sel):
         return None, None
     e = err[sel]
     return float(np.mean(np.abs(e))), float(math.sqrt(np.mean(e * e)))
-
-
-def shadow_boundary(reference: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """(H, W) bool: valid pixels whose binarised reference (>= 0.5) differs from a valid 4-neighbour's."""
-    lit = reference >= DARK_THRESHOLD
-    edge = np.zeros_like(valid)
-    for axis in (0, 1):
-        a = [slice(None), slice(None)]
-        b = [slice(None), slice(None)]
-        a[axis], b[axis] = slice(1, None), slice(None, -1)
-        a, b = tuple(a), tuple(b)
-        differ = (lit[a] != lit[b]) & valid[a] & valid[b]
-        edge[a] |= differ
-        edge[b] |= differ
-    return edge
-
-
-def dilate(mask: np.ndarray, radius: int) -> np.ndarray:
-    """Binary dilation by a (2 radius + 1)^2 square (no scipy needed)."""
-    out = mask.copy()
-    h, w = mask.shape
-    for dy in range(-radius, radius + 1):
-        for dx in range(-radius, radius + 1):
-            if dy == 0 and dx == 0:
-                continue
-            ys, yd = (slice(dy, None), slice(None, h - dy)) if dy >= 0 else (slice(None, h + dy), slice(-dy, None))
-            xs, xd = (slice(dx, None), slice(None, w - dx)) if dx >= 0 else (slice(None, w + dx), slice(-dx, None))
-            out[yd, xd] |= mask[ys, xs]
-    return out
-
-
-def valid_pixels(vis, reference, gb, sm=None, facing_only=True):
-    """(valid, ndotl) : the pixel set of :func:`compare` and the geometric n.l (None without sm)."""
-    valid = np.asarray(gb.mask, dtype=bool) & np.isfinite(vis) & np.isfinite(reference)
-    ndl = None
-    if sm is not None:
-        ls = light_space(gb, sm)
-        valid &= in_light_frustum(gb, sm, ls)
-        ndl = n_dot_l(gb, sm, ls)
-        if facing_only:
-            valid &= ndl > 0.0
-    return valid, ndl
 
 
 # ---------------------------------------------------------------------------------------
@@ -449,9 +337,9 @@ def contact_gap(vis, reference, gb, origin, direction, *, receiver_mesh: int | N
 def texel_world_at(sm, point) -> float:
     """World width of one shadow-map texel at world ``point`` (face of the point for point lights)."""
     p = np.asarray(point, dtype=np.float64)
-    if sm.light_type == "directional":
+    if LIGHT_TYPE_CODES[sm.light_type] == DIRECTIONAL:
         return float(sm.texel_world_size)
-    face = int(_cube_faces(p - np.asarray(sm.position))) if sm.light_type == "point" else 0
+    face = int(cube_faces(p - np.asarray(sm.position))) if LIGHT_TYPE_CODES[sm.light_type] == POINT else 0
     lin = -(sm.light_view[face][:3, :3] @ p + sm.light_view[face][:3, 3])[2]
     return float(sm.texel_world_size * max(lin, 0.0))
 
@@ -500,7 +388,7 @@ def contact_setup(scene, gb, caster: str | None = None, receiver: str | None = N
         flat = verts - origin - np.outer((verts - origin) @ normal, normal)
         radius = float(np.max(np.linalg.norm(flat, axis=1)))
         light = scene.light
-        if light.type == "directional":
+        if LIGHT_TYPE_CODES[light.type] == DIRECTIONAL:
             direction = np.asarray(light.basis()[2], dtype=np.float64)
         else:
             direction = origin - np.asarray(light.position, dtype=np.float64)

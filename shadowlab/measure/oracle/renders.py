@@ -1,0 +1,52 @@
+"""shadowlab's side of a check: its buffer of each kind, and the same buffers rendered with
+the image or the light's map moved by a sub-texel offset (the half-texel candidates)."""
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+
+from ...core.raster import rasterize
+from ...core.techniques import visibility
+
+
+def shift_matrix(du: float, dv: float, width: int, height: int) -> np.ndarray:
+    """Clip-space matrix that moves the image by (du, dv) pixels (u along columns, v along
+    rows downwards): a point at (u, v) lands at (u + du, v + dv)."""
+    s = np.eye(4)
+    s[0, 3] = 2.0 * du / width
+    s[1, 3] = -2.0 * dv / height
+    return s
+
+
+def shifted_shadow_map(scene, sm, du: float, dv: float):
+    """The light's map rendered with its image moved by (du, dv) texels, looked up as usual:
+    what a renderer with a half-texel viewport offset (D3D9-style pixel centres) stores."""
+    r = sm.resolution
+    proj = shift_matrix(du, dv, r, r) @ sm.light_proj
+    tris = scene.triangles()
+    res = [rasterize(tris, view, proj, r, r) for view in sm.light_view]
+    return dataclasses.replace(sm, depth=np.stack([x.depth for x in res]),
+                               second_depth=np.stack([x.second_depth for x in res]),
+                               linear_depth=np.stack([x.linear_depth for x in res]),
+                               triangle_id=np.stack([x.triangle_id for x in res]))
+
+
+def shifted_camera_depth(scene, du: float, dv: float) -> np.ndarray:
+    """The camera's window depth (H, W) rendered with the image moved by (du, dv) pixels."""
+    cam = scene.camera
+    proj = shift_matrix(du, dv, cam.width, cam.height) @ cam.clip_from_view
+    return rasterize(scene.triangles(), cam.view_from_world, proj, cam.width, cam.height).depth
+
+
+def our_buffer(kind: str, gb, sm, technique: str, params: dict) -> np.ndarray:
+    """shadowlab's buffer of ``kind``: visibility (H, W), G-buffer depth (H, W) or the
+    light's depth map ((R, R), or (6, R, R) for a point light)."""
+    if kind == "visibility":
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return visibility(gb, sm, technique, **params).astype(np.float64)
+    if kind == "depth":
+        return gb.depth.astype(np.float64)
+    return (sm.depth[0] if sm.faces == 1 else sm.depth).astype(np.float64)
