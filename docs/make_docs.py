@@ -4,7 +4,7 @@
     python docs/make_docs.py --check    # exit 1 if a table is out of date (tests/test_docs.py)
     python docs/make_docs.py --figures  # render docs/figures/<technique>.png (not committed)
 
-The tables come from ``shadowlab.core.techniques.TECHNIQUE_PARAMS``, the one list of parameters,
+The tables come from ``shadowlab.vocab.params.TECHNIQUE_PARAMS``, the one list of parameters,
 defaults, units and ranges.
 """
 from __future__ import annotations
@@ -19,7 +19,7 @@ BLOCK = re.compile(r"(<!-- params:begin (\w+) -->\n)(.*?)(<!-- params:end -->)",
 
 
 def param_table(name: str) -> str:
-    from shadowlab.core.techniques import TECHNIQUE_PARAMS
+    from shadowlab.vocab.params import TECHNIQUE_PARAMS
 
     spec = TECHNIQUE_PARAMS[name]
     if not spec:

@@ -26,7 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from shadowlab.measure import metrics  # noqa: E402
+from shadowlab.measure import masks, metrics  # noqa: E402
 from shadowlab.core.buffers import GBuffer, render_gbuffer, render_shadow_map  # noqa: E402
 from shadowlab.core.files import atomic_write_bytes, prepare_out_dir, save_json  # noqa: E402
 from shadowlab.measure.raytrace import RayCaster  # noqa: E402
@@ -215,7 +215,7 @@ def exp_second_depth(cfg, bench, out, numbers):
     p = plt()
     fig, axes = p.subplots(2, 2, figsize=(11, 6.8))
     for ax, (title, b, vis) in zip(axes.ravel(), images):
-        valid, _ = metrics.valid_pixels(vis, b.hard, b.gb, b.sm)
+        valid, _ = masks.valid_pixels(vis, b.hard, b.gb, b.sm)
         err = np.where(valid, vis - b.hard, np.nan)
         ax.imshow(to_srgb8(shade(b.scene, b.gb, vis)))
         ax.imshow(np.ma.masked_where(~np.isfinite(err) | (err == 0), err), cmap="RdBu_r", vmin=-1, vmax=1, alpha=0.8)
@@ -330,9 +330,9 @@ def exp_pcss(cfg, out, numbers):
 def exp_depth_space(bench, out, numbers):
     """Depths must be compared in one space: window vs window, linear vs linear, and the two mixes."""
     gb, sm = bench.gb, bench.sm
-    ls = metrics.light_space(gb, sm)
+    ls = masks.light_space(gb, sm)
     res = sm.resolution
-    inside = metrics.in_light_frustum(gb, sm)
+    inside = masks.in_light_frustum(gb, sm)
     r = np.clip(ls["v"].astype(int), 0, res - 1)
     c = np.clip(ls["u"].astype(int), 0, res - 1)
     stored_w = sm.depth[0][r, c].astype(np.float64)

@@ -22,7 +22,7 @@ from shadowlab.measure.oracle import (BufferFileError, Convention, DepthFrame, L
                                       select_channel, shift_matrix, shifted_shadow_map, to_shadowlab)
 from shadowlab.core.raster import rasterize
 from shadowlab.core.scene import load_scene
-from shadowlab.core.techniques import poisson_disk, vogel_disk
+from shadowlab.vocab.patterns import poisson_disk, vogel_disk
 from shadowlab.vocab.transforms import cube_face_views, ortho, perspective
 
 WIDTH, HEIGHT, RESOLUTION = 96, 64, 256

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import shadowlab as sl
-from shadowlab.core.techniques import ShadowlabWarning, check_params, technique_names
+from shadowlab.vocab.params import ShadowlabWarning, check_params, technique_names
 from shadowlab.vocab.transforms import look_at, ortho
 
 from naive import naive_hard_visibility, naive_pcf_box

@@ -51,7 +51,6 @@ from ..vocab.constants import DIRECTIONAL, LIGHT_TYPE_CODES, POINT
 from ..vocab.errors import ParameterError
 from .masks import DARK_THRESHOLD, cube_faces, dilate, shadow_boundary, valid_pixels
 # Also read as metrics.* by report.py, plots.py and docs/make_lecture_figures.py (masks.py is their home).
-from .masks import in_light_frustum, light_space  # noqa: F401
 
 #: A reference value within this of 1 (0) counts as fully lit (fully shadowed). Reference
 #: visibility is a fraction k / N of rays, so any eps < 1 / N separates the classes exactly.

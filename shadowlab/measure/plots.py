@@ -17,6 +17,7 @@ from ..vocab.params import TECHNIQUE_PARAMS
 from ..core.shading import shade, to_srgb8
 from ..core.files import atomic_write_bytes
 from . import metrics
+from .masks import valid_pixels
 
 #: Parameters whose sweeps go into the bias trade-off plot.
 BIAS_KEYS = ("constant_bias", "slope_bias", "normal_offset", "linear_bias", "blocker_bias")
@@ -116,7 +117,7 @@ def contact_sheet(res, runs, path, title):
     cells = [("reference (hard, 1 ray)", res["reference_hard"], res["reference_hard"] - res["reference_soft"],
               "hard ref − soft ref"),
              (f"reference (soft, {res['samples']} rays)", res["reference_soft"], None, "")]
-    valid, _ = metrics.valid_pixels(res["reference_soft"], res["reference_soft"], gb, res["sm"])
+    valid, _ = valid_pixels(res["reference_soft"], res["reference_soft"], gb, res["sm"])
     cells[0] = cells[0][:2] + (np.where(valid, cells[0][2], np.nan),) + cells[0][3:]
     for r in runs:
         ref = res["reference_" + r["reference"]]

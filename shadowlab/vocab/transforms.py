@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .constants import CUBE_FACE_NAMES  # noqa: F401  (the face order of CUBE_FACE_AXES)
 from .errors import SceneError
 
 # Two directions closer than this (|sin| of the angle between them) count as parallel.

@@ -19,8 +19,7 @@ import numpy as np
 
 from ...vocab.constants import LIGHT_FACES
 from ...vocab.errors import ParameterError
-from ...vocab.params import TECHNIQUE_PARAMS, ShadowlabWarning, check_params, technique_names  # noqa: F401  TEMP
-from ...vocab.patterns import grid_taps, poisson_disk, vogel_disk  # noqa: F401  TEMP
+from ...vocab.params import check_params
 from ..buffers import GBuffer, ShadowMap
 from .comparison import bias, hard, pcf
 from .filterable import esm, vsm
