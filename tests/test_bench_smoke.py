@@ -26,6 +26,8 @@ from shadowlab.core.buffers import render_gbuffer, render_shadow_map  # noqa: E4
 from shadowlab.peers.llvmpipe import GLPeer  # noqa: E402
 from shadowlab.peers.llvmpipe_shadows import GLShadowRenderer  # noqa: E402
 
+pytestmark = [pytest.mark.gl, pytest.mark.slow]  # drives Mesa llvmpipe in subprocesses
+
 REPO = Path(__file__).resolve().parents[1]
 
 

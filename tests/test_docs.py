@@ -1,6 +1,7 @@
 """The docs stay true: generated tables up to date, the README's two commands, every page linked."""
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -27,13 +28,12 @@ def test_readme_starts_with_the_install_demo_and_test_commands():
     lines = [line.strip() for line in (REPO / "README.md").read_text().splitlines() if line.strip()]
     assert lines[0] == "# shadowlab"
     assert lines[1].startswith("pip install -e . && shadowlab demo")
-    assert "python -m pytest" in lines[2]
+    # The test command is the script CI runs: it installs what the tests need, then runs pytest.
+    assert lines[2].startswith("bash .ci/run")
     assert "python -m pytest" in (REPO / ".ci" / "run").read_text()
 
 
 def test_docs_linked_from_the_readme_exist():
-    import re
-
     readme = (REPO / "README.md").read_text()
     for link in re.findall(r"\]\(([^)#]+\.md)\)", readme):
         assert (REPO / link).is_file(), link

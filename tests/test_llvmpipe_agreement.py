@@ -19,6 +19,8 @@ import shadowlab as sl
 from shadowlab.demo import demo_scene
 from shadowlab.peers.llvmpipe import GLPeer
 
+pytestmark = pytest.mark.gl  # drives Mesa llvmpipe (deselect with -m "not gl")
+
 # The shared test models: $SHADOWLAB_MODELS, else ../shared/models beside the repository.
 MODELS = Path(os.environ.get("SHADOWLAB_MODELS") or Path(__file__).resolve().parents[2] / "shared" / "models")
 MAX_COVERAGE_DIFF = 0.0005

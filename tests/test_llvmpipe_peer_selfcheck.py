@@ -10,6 +10,9 @@ import numpy as np
 import pytest
 
 import shadowlab.peers.llvmpipe as llvmpipe
+
+pytestmark = pytest.mark.gl  # drives Mesa llvmpipe (deselect with -m "not gl")
+
 GLPeer = llvmpipe.GLPeer
 
 # 24-bit fixed-point depth: one LSB in window depth units.

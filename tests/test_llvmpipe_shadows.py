@@ -23,6 +23,8 @@ from shadowlab.peers.gl import GLGeometry  # noqa: E402
 from shadowlab.peers.llvmpipe import GLPeer  # noqa: E402  (CI installs the peer: fail, never skip)
 from shadowlab.peers.llvmpipe_shadows import GLShadowRenderer  # noqa: E402
 
+pytestmark = pytest.mark.gl  # drives Mesa llvmpipe (deselect with -m "not gl")
+
 # A pixel "differs" when the two visibilities differ by more than this (PCF steps are 1/25).
 DIFF_TOL = 1e-3
 # Hard / bias / PCF: at most this fraction of pixels may differ. Measured 9e-5 (hard),

@@ -23,6 +23,8 @@ from shadowlab.peers.llvmpipe import GLPeer  # noqa: E402
 
 from test_oracle import SCENE, write_scene  # noqa: E402
 
+pytestmark = pytest.mark.gl  # drives Mesa llvmpipe (deselect with -m "not gl")
+
 HALF_TEXEL = 0.5
 
 

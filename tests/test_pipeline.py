@@ -33,6 +33,7 @@ def small_scene_file(tmp_path, **light):
     return path
 
 
+@pytest.mark.slow
 def test_demo_command_writes_every_documented_output(tmp_path):
     """The README's `shadowlab demo`, as a real process, in a fresh folder."""
     proc = subprocess.run([sys.executable, "-m", "shadowlab.cli", "demo"], cwd=tmp_path, capture_output=True,
@@ -138,6 +139,7 @@ DIGEST_SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_bit_identical_across_thread_counts_and_processes():
     digests = set()
     for threads in ("1", "2", "2"):
@@ -186,6 +188,7 @@ def test_failed_write_leaves_no_partial_file(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["visibility.npy"]
 
 
+@pytest.mark.slow
 def test_killed_render_leaves_no_partial_outputs(tmp_path):
     """SIGKILL a render while it writes; every file present is complete and loads."""
     path = small_scene_file(tmp_path, resolution=2048)
@@ -299,6 +302,7 @@ BOUNDSCHECK_SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_kernels_run_clean_with_numba_bounds_checking(tmp_path):
     """Every kernel once with NUMBA_BOUNDSCHECK=1 (fresh cache, so it really recompiles)."""
     env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_CACHE_DIR=str(tmp_path / "cache"))
