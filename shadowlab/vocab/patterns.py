@@ -89,15 +89,3 @@ double pixel_hash(uint row, uint col, uint seed) {
     word = (word >> 22u) ^ word;
     return double(word) / 4294967296.0;
 }"""
-
-
-PIXEL_HASH_GLSL = """\
-// shadowlab.vocab.patterns.pixel_hash: PCG output function of the pixel, in [0, 1).
-// All arithmetic on 32-bit unsigned integers (wrapping); shadowlab divides in float64.
-double pixel_hash(uint row, uint col, uint seed) {
-    uint state = (row * 73856093u) ^ (col * 19349663u) ^ (seed * 83492791u);
-    state = state * 747796405u + 2891336453u;
-    uint word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
-    word = (word >> 22u) ^ word;
-    return double(word) / 4294967296.0;
-}"""
