@@ -31,12 +31,19 @@ def param_table(name: str) -> str:
         elif p.boolean:
             allowed = "true / false"
         else:
-            lo = "" if p.lo is None else (f"> {p.lo}" if p.lo_open else f">= {p.lo}")
-            hi = "" if p.hi is None else f"<= {p.hi}"
+            lo = "" if p.lo is None else (f"> {_num(p.lo)}" if p.lo_open else f">= {_num(p.lo)}")
+            hi = "" if p.hi is None else f"<= {_num(p.hi)}"
             allowed = ", ".join(x for x in (lo, hi, "odd" if p.odd else "", "integer" if p.integer else "") if x)
         default = "the scene's" if p.default is None else f"`{p.default!r}`".replace("'", '"')
         rows.append(f"| `{key}` | {default} | {p.unit} | {allowed} | {p.doc} |")
     return "\n".join(rows) + "\n"
+
+
+def _num(x) -> str:
+    """A bound as written in the tables: integers as they are, floats shortest (1e+12 as 1e12)."""
+    if isinstance(x, int):
+        return str(x)
+    return f"{x:g}".replace("e+", "e")
 
 
 def updated(text: str) -> str:

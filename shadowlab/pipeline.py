@@ -18,7 +18,12 @@ from .core.scene import Scene, describe_camera, describe_light
 from .core.buffers import render_gbuffer, render_shadow_map
 from .core.techniques import visibility
 from .core.shading import depth_to_gray8, shade, to_srgb8
-from .core.files import prepare_out_dir, save_json, save_npy, save_npz, save_png
+from .core.files import OutputSet
+
+#: The files of a render, and with ``pictures`` (always for demo) the pictures (docs/outputs.md).
+RENDER_FILES = ("visibility.npy", "gbuffer.npz", "shadow_map.npz", "image.png", "meta.json")
+PICTURE_FILES = ("shadow_map.png", "gbuffer_depth.png", "gbuffer_normal.png", "gbuffer_geometric_normal.png",
+                 "gbuffer_albedo.png", "gbuffer_position.png", "gbuffer_mask.png", "visibility.png")
 
 
 def render(scene: Scene, technique: str = "hard", overrides: dict | None = None):
@@ -62,38 +67,35 @@ def meta_for(scene: Scene, info: dict) -> dict:
 
 
 def write_render(out_dir, scene: Scene, sm, gb, vis, image, info, pictures: bool = False) -> list:
-    """Write the documented outputs of one render into ``out_dir``; returns the paths written."""
-    out = prepare_out_dir(out_dir)
-    written = []
-
-    def put(name, writer, *args, **kwargs):
-        writer(out / name, *args, **kwargs)
-        written.append(out / name)
-
+    """Write the documented outputs of one render into ``out_dir`` as one set (the previous
+    render's files there are replaced whole, see shadowlab.core.files); returns the paths."""
     squeeze = (lambda a: a[0]) if sm.faces == 1 else (lambda a: a)
-    put("visibility.npy", save_npy, vis.astype(np.float32))
-    put("gbuffer.npz", save_npz, position=gb.position, normal=gb.normal, geometric_normal=gb.geometric_normal,
-        albedo=gb.albedo, depth=gb.depth, linear_depth=gb.linear_depth, mask=gb.mask, triangle_id=gb.triangle_id,
-        mesh_id=gb.mesh_id, view_from_world=gb.view_from_world, clip_from_view=gb.clip_from_view)
-    put("shadow_map.npz", save_npz, depth=squeeze(sm.depth), second_depth=squeeze(sm.second_depth),
-        linear_depth=squeeze(sm.linear_depth), triangle_id=squeeze(sm.triangle_id), light_view=squeeze(sm.light_view),
-        light_proj=sm.light_proj)
-    put("image.png", save_png, to_srgb8(image))
-    if pictures:
-        faces = [sm.depth[f] for f in range(sm.faces)]
-        put("shadow_map.png", save_png, depth_to_gray8(np.concatenate(faces, axis=1)))
-        put("gbuffer_depth.png", save_png, depth_to_gray8(gb.depth))
-        put("gbuffer_normal.png", save_png, to_srgb8(np.where(gb.mask[..., None], gb.normal * 0.5 + 0.5, 0.0)))
-        put("gbuffer_geometric_normal.png", save_png,
-            to_srgb8(np.where(gb.mask[..., None], gb.geometric_normal * 0.5 + 0.5, 0.0)))
-        put("gbuffer_albedo.png", save_png, to_srgb8(gb.albedo))
-        lo, hi = scene.bounds
-        span = np.where(hi - lo > 0, hi - lo, 1.0)
-        put("gbuffer_position.png", save_png, to_srgb8(np.where(gb.mask[..., None], (gb.position - lo) / span, 0.0)))
-        put("gbuffer_mask.png", save_png, (gb.mask * 255).astype(np.uint8))
-        put("visibility.png", save_png, to_srgb8(vis))
-    put("meta.json", save_json, meta_for(scene, info))
-    return written
+    with OutputSet(out_dir, "render", names=RENDER_FILES + (PICTURE_FILES if pictures else ())) as put:
+        put.save_npy("visibility.npy", vis.astype(np.float32))
+        put.save_npz("gbuffer.npz", position=gb.position, normal=gb.normal, geometric_normal=gb.geometric_normal,
+                     albedo=gb.albedo, depth=gb.depth, linear_depth=gb.linear_depth, mask=gb.mask,
+                     triangle_id=gb.triangle_id, mesh_id=gb.mesh_id, view_from_world=gb.view_from_world,
+                     clip_from_view=gb.clip_from_view)
+        put.save_npz("shadow_map.npz", depth=squeeze(sm.depth), second_depth=squeeze(sm.second_depth),
+                     linear_depth=squeeze(sm.linear_depth), triangle_id=squeeze(sm.triangle_id),
+                     light_view=squeeze(sm.light_view), light_proj=sm.light_proj)
+        put.save_png("image.png", to_srgb8(image))
+        if pictures:
+            faces = [sm.depth[f] for f in range(sm.faces)]
+            put.save_png("shadow_map.png", depth_to_gray8(np.concatenate(faces, axis=1)))
+            put.save_png("gbuffer_depth.png", depth_to_gray8(gb.depth))
+            put.save_png("gbuffer_normal.png", to_srgb8(np.where(gb.mask[..., None], gb.normal * 0.5 + 0.5, 0.0)))
+            put.save_png("gbuffer_geometric_normal.png",
+                         to_srgb8(np.where(gb.mask[..., None], gb.geometric_normal * 0.5 + 0.5, 0.0)))
+            put.save_png("gbuffer_albedo.png", to_srgb8(gb.albedo))
+            lo, hi = scene.bounds
+            span = np.where(hi - lo > 0, hi - lo, 1.0)
+            put.save_png("gbuffer_position.png",
+                         to_srgb8(np.where(gb.mask[..., None], (gb.position - lo) / span, 0.0)))
+            put.save_png("gbuffer_mask.png", (gb.mask * 255).astype(np.uint8))
+            put.save_png("visibility.png", to_srgb8(vis))
+        put.save_json("meta.json", meta_for(scene, info))
+    return put.paths
 
 
-__all__ = ["render", "write_render", "meta_for"]
+__all__ = ["render", "write_render", "meta_for", "RENDER_FILES", "PICTURE_FILES"]

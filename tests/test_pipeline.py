@@ -16,6 +16,7 @@ import shadowlab as sl
 from shadowlab import cli
 from shadowlab.core import files as outputs
 from shadowlab.demo import demo_scene, demo_scene_dict
+from shadowlab.vocab.errors import OutputError
 
 REPO = Path(__file__).resolve().parents[1]
 RENDER_FILES = ["image.png", "visibility.npy", "gbuffer.npz", "shadow_map.npz", "meta.json"]
@@ -174,14 +175,14 @@ def test_failed_write_leaves_no_partial_file(tmp_path, monkeypatch):
         raise OSError("disk full (injected)")
 
     monkeypatch.setattr(os, "fsync", failing_fsync)
-    with pytest.raises(OSError, match="injected"):
+    with pytest.raises(OutputError, match=r"cannot write .*visibility\.npy: disk full \(injected\)"):
         outputs.save_npy(target, np.ones((4, 4), np.float32))
     monkeypatch.setattr(os, "fsync", original)
     assert list(tmp_path.iterdir()) == []
     # An existing good file survives a failed overwrite untouched.
     outputs.save_npy(target, np.zeros((2, 2), np.float32))
     monkeypatch.setattr(os, "fsync", failing_fsync)
-    with pytest.raises(OSError):
+    with pytest.raises(OutputError):
         outputs.save_npy(target, np.ones((4, 4), np.float32))
     monkeypatch.setattr(os, "fsync", original)
     np.testing.assert_array_equal(np.load(target), np.zeros((2, 2), np.float32))
@@ -190,34 +191,30 @@ def test_failed_write_leaves_no_partial_file(tmp_path, monkeypatch):
 
 @pytest.mark.slow
 def test_killed_render_leaves_no_partial_outputs(tmp_path):
-    """SIGKILL a render while it writes; every file present is complete and loads."""
+    """SIGKILL a render half-way through writing shadow_map.npz: nothing of it is visible in the
+    folder (the set was still in its staging folder), and the next render cleans that up.
+    (Kills at random points, SIGINT and SIGTERM too: tests/test_outputs.py.)"""
     path = small_scene_file(tmp_path, resolution=2048)
     out = tmp_path / "o"
     script = textwrap.dedent(f"""
-        import os, signal, shadowlab.core.files as o
-        real = o.atomic_write_bytes
+        import os, signal, tempfile, shadowlab.core.files as o
+        real = o._write_file
         def write_then_die(path, data):
-            if str(path).endswith('shadow_map.npz'):
-                # Die half-way through writing the temporary file.
-                import tempfile
-                fd, tmp = tempfile.mkstemp(prefix='.' + os.path.basename(path) + '.', suffix='.tmp',
-                                           dir=os.path.dirname(path))
+            if path.name == 'shadow_map.npz':
+                fd, tmp = tempfile.mkstemp(prefix='.' + path.name + '.', suffix='.tmp', dir=path.parent)
                 os.write(fd, data[: len(data) // 2])
                 os.kill(os.getpid(), signal.SIGKILL)
             real(path, data)
-        o.atomic_write_bytes = write_then_die
+        o._write_file = write_then_die
         from shadowlab import cli
         cli.main(['render', {str(path)!r}, '--out', {str(out)!r}])
     """)
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
     assert proc.returncode == -9
-    names = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
-    assert "shadow_map.npz" not in names and "meta.json" not in names
-    for name in names:
-        if name.endswith(".npy"):
-            np.load(out / name)
-        elif name.endswith(".npz"):
-            dict(np.load(out / name))
+    assert [p.name for p in out.iterdir() if not p.name.startswith(".")] == []
+    assert cli.main(["render", str(path), "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(RENDER_FILES + [outputs.manifest_name("render")])
+    assert outputs.verify_set(out) == []
 
 
 def test_existing_output_folder_keeps_foreign_files(tmp_path):

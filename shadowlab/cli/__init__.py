@@ -5,15 +5,26 @@ its subcommands, each with a ``func(args) -> exit status``; the flags several co
 and the ``--set`` parser are in :mod:`shadowlab.cli.common`.
 
 Every error the user can cause is one line on stderr and exit status 2
-(``shadowlab: error: ...``); a ``--debug`` flag shows the full traceback instead.
+(``shadowlab: error: ...``, argparse's usage errors included); a ``--debug`` flag shows the
+full traceback instead. Warnings (shadowlab's, NumPy's, ...) are collected while a command
+runs and printed after it as one line each (``shadowlab: warning: ...``) -- not at all when
+it fails, so an error stays one line. Whatever reaches the terminal has its control
+characters escaped (ESC -> ``\\x1b``). SIGINT, SIGTERM and SIGHUP stop a command by an
+exception (shadowlab.core.guards.signals_as_exceptions), so an output set being written is
+removed: exit status 128 + the signal's number (130 for SIGINT), one line.
 """
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import warnings
 
 from ..vocab.constants import __version__
 from ..vocab.errors import ShadowlabError
+from ..vocab.params import ShadowlabWarning
+from ..core.guards import check_stop, signals_as_exceptions
+from .common import Parser, one_line
 from . import bench, measure, oracle, render
 
 EXIT_BAD_INPUT = 2
@@ -24,8 +35,8 @@ COMMAND_MODULES = (render, measure, bench, oracle)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="shadowlab", description="Study real-time shadow mapping on a CPU "
-                                     "rasterizer, against ray-traced ground truth.")
+    parser = Parser(prog="shadowlab", description="Study real-time shadow mapping on a CPU "
+                    "rasterizer, against ray-traced ground truth.")
     parser.add_argument("--debug", action="store_true", help="show full tracebacks")
     parser.add_argument("--version", action="version", version=f"shadowlab {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -40,17 +51,37 @@ def main(argv=None) -> int:
     if not getattr(args, "command", None):
         parser.print_help()
         return EXIT_BAD_INPUT
-    try:
-        return args.func(args)
-    except ShadowlabError as exc:
-        if args.debug:
-            raise
-        print(f"shadowlab: error: {_one_line(exc)}", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("shadowlab: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    with warnings.catch_warnings(record=True) as caught:
+        try:
+            with signals_as_exceptions():
+                status = args.func(args)
+                check_stop()  # a signal whose exception a library swallowed
+        except ShadowlabError as exc:
+            if args.debug:
+                _print_warnings(caught)
+                raise
+            print(f"shadowlab: error: {_one_line(exc)}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        except KeyboardInterrupt as exc:
+            signum = getattr(exc, "signum", signal.SIGINT)
+            print("shadowlab: interrupted" if signum == signal.SIGINT else
+                  f"shadowlab: terminated by {signal.Signals(signum).name}", file=sys.stderr)
+            return 128 + signum
+    _print_warnings(caught)
+    return status
+
+
+def _print_warnings(caught) -> None:
+    """Each warning once, one escaped line (non-shadowlab ones name their category)."""
+    seen = set()
+    for w in caught:
+        text = _one_line(w.message)
+        if not issubclass(w.category, ShadowlabWarning):
+            text += f" ({w.category.__name__})"
+        if text not in seen:
+            seen.add(text)
+            print(f"shadowlab: warning: {text}", file=sys.stderr)
 
 
 def _one_line(exc) -> str:
-    return " ".join(str(exc).split())
+    return one_line(exc)

@@ -6,9 +6,11 @@ which ``python -m benchmarks`` shares.
 from __future__ import annotations
 
 from ..peers.bench import add_arguments, run_from_args
+from .common import check_out
 
 
 def cmd_bench(args) -> int:
+    check_out(args)  # before any measurement (results.json, results.md, scaling.png: one set)
     return run_from_args(args)
 
 

@@ -1,5 +1,5 @@
 """What the subcommands share: the flags declared by more than one command, ``--threads``,
-and the one ``--set`` parser.
+the one ``--set`` parser, the check of ``--out`` and the terminal-safe printing.
 
 ``--set [TECHNIQUE.]KEY=VALUE`` sets a technique parameter; VALUE is a JSON literal where it
 parses (``5``, ``0.01``, ``true``), else a string (``box``). Commands with a ``--technique``
@@ -8,13 +8,17 @@ prefix must name it; ``compare`` runs many techniques, so each item must name it
 """
 from __future__ import annotations
 
+import argparse
 import json
+import math
 import re
+import sys
 
 import numba
 
 from ..vocab.errors import ParameterError
 from ..vocab.params import check_params
+from ..core.guards import check_out_path
 
 SCENE_HELP = "scene file (.json or .toml)"
 # [TECHNIQUE.]KEY before the first '='.
@@ -29,6 +33,21 @@ def add_scene(p, help=SCENE_HELP) -> None:
 def add_out(p, default=None, help="output folder") -> None:
     """``--out``/``-o``: required unless there is a default."""
     p.add_argument("--out", "-o", required=default is None, default=default, help=help)
+
+
+def check_out(args, names=()) -> None:
+    """``--out`` checked before any work (nothing is created): OutputError if it cannot be a
+    folder shadowlab writes, or if one of ``names`` is a folder in it."""
+    check_out_path(args.out, names)
+
+
+def check_finite(flag: str, value, lo=None, hi=None) -> None:
+    """ParameterError unless ``value`` is a finite number in [lo, hi] (None: unbounded)."""
+    ok = value is not None and math.isfinite(value) and (lo is None or value >= lo) and (hi is None or value <= hi)
+    if not ok:
+        bounds = (f"in [{lo:g}, {hi:g}]" if lo is not None and hi is not None
+                  else f">= {lo:g}" if lo is not None else f"<= {hi:g}" if hi is not None else "")
+        raise ParameterError(f"{flag} must be a finite number{' ' + bounds if bounds else ''}, got {value!r}")
 
 
 def add_technique(p, default="hard", help="visibility technique (default: hard)") -> None:
@@ -63,7 +82,7 @@ def parse_value(text: str):
     text = text.strip()
     try:
         return json.loads(text)
-    except json.JSONDecodeError:
+    except (ValueError, RecursionError):  # not JSON, an integer over Python's digit limit, too deep
         return text
 
 
@@ -102,4 +121,32 @@ def technique_overrides(args) -> dict:
         if args.set:
             raise ParameterError("--set needs --technique (which technique the parameters are for)")
         return {}
+    check_params(args.technique, {})  # the name, before any work
     return parse_set(args.set, args.technique).get(args.technique, {})
+
+
+# ---------------------------------------------------------------------------------------
+# What reaches the terminal
+
+
+def printable(text) -> str:
+    """``text`` with every non-printable character escaped (ESC -> ``\\x1b``); line breaks kept."""
+    return "\n".join("".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in line)
+                     for line in str(text).split("\n"))
+
+
+def one_line(text) -> str:
+    """One terminal-safe line: whitespace runs become one space, control characters are escaped."""
+    return printable(" ".join(str(text).split()))
+
+
+def say(text, file=None) -> None:
+    """print(), terminal-safe (names and paths from the user are echoed escaped)."""
+    print(printable(text), file=file or sys.stdout)
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with shadowlab's one-line, escaped error (exit status 2)."""
+
+    def error(self, message):
+        self.exit(2, f"shadowlab: error: {one_line(message)} (see '{one_line(self.prog)} --help')\n")

@@ -23,6 +23,7 @@ Values are JSON literals where they parse, else strings.
 """
 from __future__ import annotations
 
+import math
 import re
 import time
 from dataclasses import replace
@@ -31,16 +32,17 @@ import numpy as np
 
 from ..vocab.constants import MAX_SIDE
 from ..vocab.errors import ParameterError, closest
-from ..vocab.params import TECHNIQUE_PARAMS
+from ..vocab.params import TECHNIQUE_PARAMS, check_seed
 from ..core.scene import load_scene
 from ..core.buffers import render_gbuffer
-from ..core.files import prepare_out_dir, save_json, save_npy, save_png
+from ..core.files import OutputSet
 from ..measure.raytrace import RayCaster
 from ..measure.reference import reference_visibility
 from ..measure.refshading import BRDFS, approximation_summary, reference_shading
 from ..measure.plots import error_picture
 from ..measure.report import Sweep, plan_runs, run_compare, write_compare
-from .common import add_out, add_scene, add_set, add_threads, apply_threads, parse_set, parse_value
+from .common import (add_out, add_scene, add_set, add_threads, apply_threads, check_finite, check_out, parse_set,
+                     parse_value, say)
 
 DEFAULT_SAMPLES = 256
 # [TECHNIQUE.]KEY=V1,V2,...
@@ -67,6 +69,8 @@ def parse_line(text):
         r0, c0, r1, c1 = (float(p) for p in text.split(","))
     except ValueError:
         raise ParameterError(f"--line expects ROW0,COL0,ROW1,COL1 (pixels), got '{text}'") from None
+    if not all(math.isfinite(v) for v in (r0, c0, r1, c1)):
+        raise ParameterError(f"--line expects finite pixel coordinates, got '{text}'")
     return (r0, c0), (r1, c1)
 
 
@@ -123,8 +127,10 @@ def load_with_overrides(args):
 
 
 def _check_samples(args):
+    """--samples and --seed, before any work."""
     if args.samples < 1:
         raise ParameterError(f"--samples must be >= 1, got {args.samples}")
+    check_seed(args.seed, "--seed")
 
 
 # ---------------------------------------------------------------------------------------
@@ -138,38 +144,47 @@ def cmd_reference(args):
     for b in brdfs:
         if b not in BRDFS:
             raise ParameterError(f"--brdf: unknown BRDF '{b}'; choose from {', '.join(BRDFS)}")
+    if args.shading and not brdfs:
+        raise ParameterError("--brdf needs at least one BRDF")
+    check_finite("--shininess", args.shininess, lo=0)
+    check_finite("--specular", args.specular, lo=0, hi=1)
+    check_out(args, ("reference_hard.npy", "reference_soft.npy", "reference.json"))
     scene = load_with_overrides(args)
-    out = prepare_out_dir(args.out)
     gb = render_gbuffer(scene)
     caster = RayCaster(scene.triangles())
     stats = {"hard": {}, "soft": {}}
     hard = reference_visibility(scene, gb, samples=1, seed=args.seed, stats=stats["hard"], caster=caster)
     soft = reference_visibility(scene, gb, samples=args.samples, seed=args.seed, progress=not args.no_progress,
                                 stats=stats["soft"], caster=caster)
-    save_npy(out / "reference_hard.npy", hard.astype(np.float32))
-    save_npy(out / "reference_soft.npy", soft.astype(np.float32))
     meta = {"scene": scene.source, "digest": scene.digest, "samples": args.samples, "seed": args.seed,
             "stats": stats, "approximation": {}}
+    studies = {}
     if args.shading:
         for b in brdfs:
             st = {}
-            res = reference_shading(scene, gb, samples=args.samples, seed=args.seed, brdf=b,
-                                    shininess=args.shininess, specular=args.specular, caster=caster, stats=st)
-            for key in ("full", "split", "error"):
-                save_npy(out / f"approx_{key}_{b}.npy", res[key])
-            save_png(out / f"approx_error_{b}.png", error_picture(res["error"], gb.mask))
+            studies[b] = reference_shading(scene, gb, samples=args.samples, seed=args.seed, brdf=b,
+                                           shininess=args.shininess, specular=args.specular, caster=caster, stats=st)
             meta["approximation"][b] = {"shininess": args.shininess if b == "blinn_phong" else None,
                                         "specular": args.specular if b == "blinn_phong" else None,
-                                        "summary": approximation_summary(res, gb), "seconds": st["seconds"]}
-    save_json(out / "reference.json", meta)
+                                        "summary": approximation_summary(studies[b], gb), "seconds": st["seconds"]}
+            studies[b]["picture"] = error_picture(studies[b]["error"], gb.mask)
+    # Everything is computed: now the files, as one set (shadowlab.core.files).
+    with OutputSet(args.out, "reference") as out:
+        out.save_npy("reference_hard.npy", hard.astype(np.float32))
+        out.save_npy("reference_soft.npy", soft.astype(np.float32))
+        for b, res in studies.items():
+            for key in ("full", "split", "error"):
+                out.save_npy(f"approx_{key}_{b}.npy", res[key])
+            out.save_png(f"approx_error_{b}.png", res["picture"])
+        out.save_json("reference.json", meta)
     s = stats["soft"]
-    print(f"reference: {s['rays']:,} soft rays in {s['seconds']:.2f} s ({s['rays_per_second'] / 1e6:.2f} M rays/s) "
-          f"-> {out}")
+    say(f"reference: {s['rays']:,} soft rays in {s['seconds']:.2f} s ({s['rays_per_second'] / 1e6:.2f} M rays/s) "
+        f"-> {out.out}")
     for b, info in meta["approximation"].items():
         summ = info["summary"]
         mean = summ["penumbra_mean_rel"]
-        print(f"approximation ({b}): relative L1 {summ['relative_l1']:.4f}, penumbra mean relative error "
-              f"{'n/a' if mean is None else f'{mean:.4f}'}")
+        say(f"approximation ({b}): relative L1 {summ['relative_l1']:.4f}, penumbra mean relative error "
+            f"{'n/a' if mean is None else f'{mean:.4f}'}")
     return 0
 
 
@@ -180,6 +195,7 @@ def cmd_compare(args):
     fixed = parse_set(args.set)
     runs = plan_runs(techniques, parse_sweeps(args.sweep), fixed)
     line = parse_line(args.line)
+    check_out(args)
     scene = load_with_overrides(args)
     if args.contact is not None:
         names = [m.name for m in scene.meshes]
@@ -190,9 +206,9 @@ def cmd_compare(args):
     res = run_compare(scene, runs, samples=args.samples, seed=args.seed, progress=not args.no_progress, line=line,
                       contact=args.contact)
     names = write_compare(args.out, res)
-    print(f"compare: {len(runs)} runs in {time.perf_counter() - t0:.1f} s, "
-          f"reference {res['reference_stats']['soft']['rays_per_second'] / 1e6:.2f} M rays/s -> {args.out} "
-          f"({', '.join(names)})")
+    say(f"compare: {len(runs)} runs in {time.perf_counter() - t0:.1f} s, "
+        f"reference {res['reference_stats']['soft']['rays_per_second'] / 1e6:.2f} M rays/s -> {args.out} "
+        f"({', '.join(names)})")
     return 0
 
 

@@ -8,33 +8,47 @@ CLI prints as one line with exit status 2. See docs/oracle.md.
 """
 from __future__ import annotations
 
+import warnings
+from pathlib import Path
+
+from ..vocab.params import ShadowlabWarning
+from ..core.files import verify_set
 from ..core.scene import load_scene
 from ..measure.oracle import (DEFAULT_MAX_FRACTION, DEFAULT_REFERENCE_SAMPLES, DEFAULT_TOLERANCE, KINDS,
                               export_scene, run_check)
-from .common import (SCENE_HELP, add_out, add_scene, add_set, add_technique, add_threads, apply_threads,
-                     technique_overrides)
+from ..measure.oracle.export import CAMERAS_NAME, GLB_NAME, OBJ_NAME
+from ..measure.oracle.pictures import CHECK_JSON_NAME, CHECK_PNG_NAME
+from .common import (SCENE_HELP, add_out, add_scene, add_set, add_technique, add_threads, apply_threads, check_out,
+                     say, technique_overrides)
 
 
 def cmd_export(args) -> int:
     apply_threads(args)
     overrides = technique_overrides(args)
+    check_out(args, (GLB_NAME, OBJ_NAME, CAMERAS_NAME))
     scene = load_scene(args.scene)
     written = export_scene(scene, args.out, technique=args.technique, overrides=overrides)
-    print(f"exported {len(scene.triangles())} triangles, camera {scene.camera.width}x{scene.camera.height}, "
-          f"{scene.light.type} light {scene.light.resolution}^2 -> " + ", ".join(str(p) for p in written))
+    say(f"exported {len(scene.triangles())} triangles, camera {scene.camera.width}x{scene.camera.height}, "
+        f"{scene.light.type} light {scene.light.resolution}^2 -> " + ", ".join(str(p) for p in written))
     return 0
 
 
 def cmd_check(args) -> int:
     apply_threads(args)
     overrides = technique_overrides(args)
+    check_out(args, (CHECK_JSON_NAME, CHECK_PNG_NAME))
     scene = load_scene(args.scene)
+    # Their buffer may be a file of a shadowlab set (docs/outputs.md): say so if it is not the
+    # file the set's manifest records (changed since, or a writer killed amid its renames).
+    theirs = Path(args.theirs)
+    for problem in verify_set(theirs.parent, names=[theirs.name]) if theirs.is_file() else []:
+        warnings.warn(f"--theirs: {problem}", ShadowlabWarning)  # printed after the verdict
     result = run_check(scene, args.theirs, technique=args.technique, kind=args.kind, conventions=args.convention,
                        auto=args.auto, array=args.array, overrides=overrides, tolerance=args.tolerance,
                        max_fraction=args.max_fraction, reference_samples=args.reference_samples, out_dir=args.out)
     for line in result.lines:
-        print(line)
-    print(f"wrote {args.out}/check.json, {args.out}/check.png")
+        say(line)
+    say(f"wrote {args.out}/{CHECK_JSON_NAME}, {args.out}/{CHECK_PNG_NAME}")
     return result.exit_status
 
 

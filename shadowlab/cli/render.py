@@ -8,20 +8,21 @@ from __future__ import annotations
 
 from ..core.scene import load_scene
 from ..demo import demo_scene
-from ..pipeline import render, write_render
+from ..pipeline import PICTURE_FILES, RENDER_FILES, render, write_render
 from ..warmup import warmup
-from .common import (add_out, add_scene, add_set, add_technique, add_threads, apply_threads,
+from .common import (add_out, add_scene, add_set, add_technique, add_threads, apply_threads, check_out, say,
                      technique_overrides)
 
 
 def _render(args, make_scene, pictures: bool) -> int:
     apply_threads(args)
     overrides = technique_overrides(args)
+    check_out(args, RENDER_FILES + (PICTURE_FILES if pictures else ()))
     scene = make_scene()
     sm, gb, vis, image, info = render(scene, args.technique, overrides)
     write_render(args.out, scene, sm, gb, vis, image, info, pictures=pictures)
     t = info["timings"]
-    print(f"{info['technique']}: light pass {t['light_pass_s'] * 1e3:.1f} ms, camera pass "
+    say(f"{info['technique']}: light pass {t['light_pass_s'] * 1e3:.1f} ms, camera pass "
           f"{t['camera_pass_s'] * 1e3:.1f} ms, visibility {t['visibility_s'] * 1e3:.1f} ms -> {args.out}")
     return 0
 

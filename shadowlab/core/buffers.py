@@ -2,21 +2,45 @@
 
 ``render_shadow_map(scene)`` rasterizes the scene from the light (depth only, keeping the
 second-nearest depth too); ``render_gbuffer(scene)`` rasterizes it from the camera and
-interpolates the surface attributes at every pixel centre (``interpolate``).
+interpolates the surface attributes at every pixel centre (``interpolate``). Both buffers
+carry the digest of the scene they were rendered from (``scene_digest``), so a G-buffer and a
+shadow map of different scenes are never combined.
+
+Memory: :func:`scene_memory_bytes` is the peak of a whole render (both passes, a technique's
+visibility, shading and sRGB encoding), from the per-pixel and per-texel sizes below; the
+passes refuse a render that would not fit (:func:`check_memory`) before allocating anything.
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 from numba import njit, prange
 
-from ..vocab.constants import MEMORY_FRACTION
-from ..vocab.errors import ParameterError, ResourceError
-from .raster import rasterize
+from ..vocab.constants import LIGHT_TYPES, MAX_SIDE
+from ..vocab.errors import ParameterError, show
+from .memory import RASTER_BYTES_PER_TRIANGLE, available_memory_bytes, check_bytes
+from .raster import TARGET_BYTES_PER_PIXEL, RasterResult, check_matrix, check_triangles, rasterize, rasterize_into
 from .scene import Scene
+
+# interpolate's barycentric products are of two clip-space coordinates: each stays below this.
+INTERPOLATE_CLIP_RANGE = 1e150
+# Bytes per shadow-map texel (all faces): depth, second depth, linear depth (float32), triangle id.
+SHADOW_MAP_BYTES_PER_TEXEL = 16
+# Bytes per camera pixel of the G-buffer: position, normal, geometric normal, albedo (3 x float32
+# each), depth, linear depth (float32), triangle id, mesh id (int32) and the mask (bool).
+GBUFFER_BYTES_PER_PIXEL = 4 * 12 + 4 * 4 + 1
+# The camera pass also holds the rasterizer's second depth until it returns.
+CAMERA_PASS_EXTRA_PER_PIXEL = 4
+# After the passes, per pixel: the visibility (float32), the shaded image (3 x float32) and its
+# sRGB encoding (3 x uint8); shading and encoding work in bands of SHADE_BAND_ROWS rows.
+OUTPUT_BYTES_PER_PIXEL = 4 + 12 + 3
+SHADE_BAND_ROWS = 64
+# Float64 scratch per pixel of one band of shading or encoding (directions, n.l, radiance...).
+SHADE_SCRATCH_PER_PIXEL = 112
+# Scratch per texel (all faces) of the techniques that prefilter the map (VSM, ESM).
+TECHNIQUE_BYTES_PER_TEXEL = {"vsm": 40, "esm": 32}
 
 
 @dataclass
@@ -45,6 +69,12 @@ class ShadowMap:
     triangle_mesh_id: np.ndarray | None = None
     mesh_names: tuple = ()
     mesh_watertight: tuple = ()
+    scene_digest: str | None = None
+
+    def __post_init__(self):
+        if not isinstance(self.light_type, str) or self.light_type not in LIGHT_TYPES:
+            raise ParameterError(f"ShadowMap.light_type must be one of {', '.join(LIGHT_TYPES)}, "
+                                 f"got {show(self.light_type)}")
 
     @cached_property
     def open_casters(self) -> tuple:
@@ -52,8 +82,20 @@ class ShadowMap:
         them: the premise of second-depth shadow mapping) but are not watertight."""
         if self.triangle_mesh_id is None or not self.mesh_names:
             return ()
-        casters = _caster_meshes(self.triangle_id, self.second_depth, self.triangle_mesh_id, len(self.mesh_names))
-        return tuple(self.mesh_names[i] for i in np.flatnonzero(casters) if not self.mesh_watertight[i])
+        names, watertight = tuple(self.mesh_names), tuple(self.mesh_watertight)
+        mesh_of = np.ascontiguousarray(self.triangle_mesh_id)
+        tid = np.asarray(self.triangle_id)
+        if len(watertight) != len(names) or mesh_of.ndim != 1 or mesh_of.dtype.kind not in "iu" or \
+                tid.dtype.kind not in "iu" or tid.shape != np.shape(self.second_depth):
+            raise ParameterError("ShadowMap.triangle_id, triangle_mesh_id, mesh_names and mesh_watertight do "
+                                 "not describe the same meshes")
+        casters, bad = _caster_meshes(np.ascontiguousarray(tid, dtype=np.int64),
+                                      np.ascontiguousarray(self.second_depth, dtype=np.float32),
+                                      mesh_of.astype(np.int64), len(names))
+        if bad:
+            raise ParameterError(f"ShadowMap.triangle_id or triangle_mesh_id is out of range of its "
+                                 f"{len(mesh_of)} triangles and {len(names)} meshes")
+        return tuple(names[i] for i in np.flatnonzero(casters) if not watertight[i])
 
     @property
     def resolution(self) -> int:
@@ -100,75 +142,84 @@ class GBuffer:
     eye: np.ndarray
     view_from_world: np.ndarray
     clip_from_view: np.ndarray
+    scene_digest: str | None = None
 
     @property
     def shape(self):
         return self.depth.shape
 
 
-def scene_memory_bytes(camera_width, camera_height, light_resolution, faces) -> int:
-    """Bytes the buffers of one render need (G-buffer and shadow map with the rasterizer's scratch)."""
-    gbuffer_per_pixel = 4 * 3 * 4 + 4 * 4 + 1 + 4 * 4  # 4 vec3 channels, 4 scalars, mask, raster scratch
-    shadow_per_texel = 4 * 4 + 4 * 3  # depth, second, linear, id + moments scratch
-    return int(camera_width * camera_height * gbuffer_per_pixel + faces * light_resolution ** 2 * shadow_per_texel)
+def scene_memory_bytes(camera_width, camera_height, light_resolution, faces, triangles=0, technique=None) -> int:
+    """Peak bytes of one render: both passes, ``technique``'s visibility (None: a technique
+    without map scratch), shading and sRGB encoding, for a scene of ``triangles`` triangles.
+
+    The peak is the largest of the phases (every buffer kept until then plus the phase's own
+    scratch). The G-buffer is counted fully covered (an uncovered pixel of its zero-filled
+    channels may never be touched, so a sparse image needs less), every triangle as in view;
+    the scene itself, in memory before the passes run, is not counted (see
+    :func:`shadowlab.core.memory.check_triangles`).
+    """
+    pixels = int(camera_width) * int(camera_height)
+    texels = int(faces) * int(light_resolution) ** 2
+    band = min(int(camera_height), SHADE_BAND_ROWS) * int(camera_width)
+    raster = int(triangles) * RASTER_BYTES_PER_TRIANGLE
+    kept = pixels * GBUFFER_BYTES_PER_PIXEL
+    phases = (raster,                                                         # light pass
+              pixels * TARGET_BYTES_PER_PIXEL + raster,                       # camera pass, rasterizing
+              kept + pixels * CAMERA_PASS_EXTRA_PER_PIXEL,                    # camera pass, attributes
+              kept + pixels * 4 + texels * TECHNIQUE_BYTES_PER_TEXEL.get(technique, 0),  # visibility
+              kept + pixels * OUTPUT_BYTES_PER_PIXEL + band * SHADE_SCRATCH_PER_PIXEL)  # shading, encoding
+    return int(texels * SHADOW_MAP_BYTES_PER_TEXEL + max(phases))
 
 
-def available_memory_bytes() -> int:
-    """Memory available to this process (MemAvailable on Linux), or a large number if unknown."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return 1 << 62
-
-
-def check_memory(width, height, resolution, faces):
+def check_memory(width, height, resolution, faces, triangles=0, technique=None):
     """Raise ResourceError before allocating buffers that would not fit in memory."""
-    need = scene_memory_bytes(width, height, resolution, faces)
-    have = available_memory_bytes()
-    if need > MEMORY_FRACTION * have:
-        raise ResourceError(
-            f"buffers for a {width}x{height} image and {faces} x {resolution}^2 shadow map need "
-            f"{need / 2**30:.1f} GiB, more than {MEMORY_FRACTION:.0%} of the {have / 2**30:.1f} GiB available")
+    check_bytes(scene_memory_bytes(width, height, resolution, faces, triangles, technique),
+                f"buffers for a {width}x{height} image and {faces} x {resolution}^2 shadow map",
+                available_memory_bytes())
 
 
 def render_shadow_map(scene: Scene) -> ShadowMap:
     """Rasterize the scene from the light: depth, second depth and linear depth per texel."""
+    if not isinstance(scene, Scene):
+        raise ParameterError(f"render_shadow_map expects a Scene, got {type(scene).__name__}")
     light = scene.light
-    check_memory(scene.camera.width, scene.camera.height, light.resolution, light.faces)
+    tris = check_triangles(scene.triangles())
+    check_memory(scene.camera.width, scene.camera.height, light.resolution, light.faces, len(tris))
     views = light.view_from_world
-    proj = light.clip_from_view
-    tris = scene.triangles()
-    results = [rasterize(tris, view, proj, light.resolution, light.resolution) for view in views]
-    # One face: add the face axis as a view (a copy of four full maps costs as much as the pass).
-    stack = (lambda arrays: arrays[0][None]) if len(results) == 1 else np.stack
+    proj = check_matrix("the light's clip_from_view", light.clip_from_view)
+    r, faces = light.resolution, light.faces
+    # Every face is rasterized straight into its slice of the (F, R, R) maps: no copies.
+    maps = RasterResult(np.empty((faces, r, r), dtype=np.float32), np.empty((faces, r, r), dtype=np.float32),
+                        np.empty((faces, r, r), dtype=np.float32), np.empty((faces, r, r), dtype=np.int32))
+    for face, view in enumerate(views):
+        rasterize_into(tris, check_matrix("the light's view_from_world", view), proj,
+                       RasterResult(*(a[face] for a in maps)))
     return ShadowMap(
-        depth=stack([r.depth for r in results]),
-        second_depth=stack([r.second_depth for r in results]),
-        linear_depth=stack([r.linear_depth for r in results]),
-        triangle_id=stack([r.triangle_id for r in results]),
+        depth=maps.depth, second_depth=maps.second_depth, linear_depth=maps.linear_depth,
+        triangle_id=maps.triangle_id,
         light_view=views, light_proj=proj, light_type=light.type, near=light.near, far=light.far,
         position=np.asarray(light.position, dtype=np.float64), size=light.size,
         angular_size_deg=light.angular_size_deg, triangle_mesh_id=scene.triangle_mesh_id(),
-        mesh_names=tuple(m.name for m in scene.meshes), mesh_watertight=tuple(m.watertight for m in scene.meshes))
+        mesh_names=tuple(m.name for m in scene.meshes), mesh_watertight=tuple(m.watertight for m in scene.meshes),
+        scene_digest=scene.digest)
 
 
 @njit(cache=True)
 def _caster_meshes(triangle_id, second_depth, triangle_mesh_id, n_meshes):
-    """Per mesh: is it the nearest surface of some texel that has a second surface behind it?"""
+    """Per mesh: is it the nearest surface of some texel that has a second surface behind it?
+    Also returns True when an id is out of range (nothing is indexed with it)."""
     casters = np.zeros(n_meshes, dtype=np.bool_)
     flat_id = triangle_id.ravel()
     flat_second = second_depth.ravel()
+    n_tris = triangle_mesh_id.shape[0]
     for i in range(flat_id.shape[0]):
-        if flat_id[i] >= 0 and flat_second[i] < 1.0:
-            casters[triangle_mesh_id[flat_id[i]]] = True
-    return casters
+        t = flat_id[i]
+        if t >= 0 and flat_second[i] < 1.0:
+            if t >= n_tris or triangle_mesh_id[t] < 0 or triangle_mesh_id[t] >= n_meshes:
+                return casters, True
+            casters[triangle_mesh_id[t]] = True
+    return casters, False
 
 
 @njit(cache=True, parallel=True)
@@ -250,21 +301,61 @@ def interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_fr
         view_from_world, clip_from_view: the camera's matrices (the eye is the view origin).
     Returns:
         (position, normal, geometric_normal), each (H, W, 3) float32; zeros on background.
+    Raises ParameterError on arguments the kernel cannot index (ids beyond ``triangles``).
     """
-    height, width = triangle_id.shape
-    tris = np.ascontiguousarray(triangles, dtype=np.float64)
+    tid = np.asarray(triangle_id) if isinstance(triangle_id, np.ndarray) else None
+    if tid is None or tid.ndim != 2 or tid.dtype.kind not in "iu" or not (1 <= min(tid.shape) and
+                                                                           max(tid.shape) <= MAX_SIDE):
+        raise ParameterError(f"triangle_id must be an (H, W) integer array with sides in [1, {MAX_SIDE}], got "
+                             f"{show(getattr(triangle_id, 'dtype', type(triangle_id).__name__))} "
+                             f"{np.shape(triangle_id)}")
+    tris = check_triangles(triangles)
+    if not isinstance(corner_normals, np.ndarray) or corner_normals.shape != tris.shape or \
+            corner_normals.dtype.kind not in "fiu":
+        raise ParameterError(f"corner_normals shape {np.shape(corner_normals)} does not match triangles {tris.shape}")
     normals = np.ascontiguousarray(corner_normals, dtype=np.float64)
-    if normals.shape != tris.shape:
-        raise ParameterError(f"corner_normals shape {normals.shape} does not match triangles {tris.shape}")
-    clip_from_world = np.asarray(clip_from_view, dtype=np.float64) @ np.asarray(view_from_world, dtype=np.float64)
-    eye = np.linalg.inv(np.asarray(view_from_world, dtype=np.float64))[:3, 3].copy()
+    if not np.all(np.isfinite(normals)):
+        raise ParameterError("corner_normals must be finite")
+    height, width = tid.shape
+    if tid.size and (int(tid.min()) < -1 or int(tid.max()) >= tris.shape[0]):
+        raise ParameterError(f"triangle_id must be -1 (background) or an index into the {tris.shape[0]} "
+                             f"triangles, got values in [{int(tid.min())}, {int(tid.max())}]")
+    view = check_matrix("view_from_world", view_from_world, invertible=True)
+    clip_from_world = check_matrix("clip_from_view", clip_from_view) @ view
+    reach = float(max(-tris.min(), tris.max())) if tris.size else 0.0
+    if not float(np.max(np.abs(clip_from_world[:, :3]).sum(axis=1) * reach + np.abs(clip_from_world[:, 3]))) \
+            <= INTERPOLATE_CLIP_RANGE:
+        raise ParameterError("clip_from_view @ view_from_world takes the triangles beyond the range of the "
+                             "barycentric products")
+    eye = np.linalg.inv(view)[:3, 3].copy()
+    check_bytes(height * width * 36, f"the interpolated attributes of a {width}x{height} image")
     position = np.zeros((height, width, 3), dtype=np.float32)
     normal = np.zeros((height, width, 3), dtype=np.float32)
     geometric_normal = np.zeros((height, width, 3), dtype=np.float32)
+    tid = np.ascontiguousarray(tid, dtype=np.int32)
     if tris.shape[0]:
-        _interpolate_kernel(np.ascontiguousarray(triangle_id, dtype=np.int32), tris, normals, clip_from_world,
-                            eye, width, height, position, normal, geometric_normal)
+        _interpolate_kernel(tid, tris, normals, clip_from_world, eye, width, height, position, normal,
+                            geometric_normal)
+        bad = _first_non_finite(tid, position, normal, geometric_normal)
+        if bad >= 0:
+            raise ParameterError(f"pixel (row {bad // width}, col {bad % width}): its triangle does not project onto "
+                                 f"it (ids must come from rasterize with the same matrices): its position is not "
+                                 f"finite")
     return position, normal, geometric_normal
+
+
+@njit(cache=True)
+def _first_non_finite(tri_id, position, normal, geometric_normal):
+    """Flat index of the first covered pixel with a non-finite attribute, -1 if none."""
+    height, width = tri_id.shape
+    for row in range(height):
+        for col in range(width):
+            if tri_id[row, col] >= 0:
+                for k in range(3):
+                    if not (np.isfinite(position[row, col, k]) and np.isfinite(normal[row, col, k]) and
+                            np.isfinite(geometric_normal[row, col, k])):
+                        return row * width + col
+    return -1
 
 
 @njit(cache=True, parallel=True)
@@ -283,10 +374,12 @@ def _material_kernel(tri_id, triangle_mesh_id, albedos, mask, mesh_id, albedo):
 
 def render_gbuffer(scene: Scene) -> GBuffer:
     """Rasterize the scene from the camera and fill every G-buffer channel."""
+    if not isinstance(scene, Scene):
+        raise ParameterError(f"render_gbuffer expects a Scene, got {type(scene).__name__}")
     cam = scene.camera
-    check_memory(cam.width, cam.height, scene.light.resolution, scene.light.faces)
-    view, proj = cam.view_from_world, cam.clip_from_view
     tris = scene.triangles()
+    check_memory(cam.width, cam.height, scene.light.resolution, scene.light.faces, len(tris))
+    view, proj = cam.view_from_world, cam.clip_from_view
     raster = rasterize(tris, view, proj, cam.width, cam.height)
     position, normal, geometric_normal = interpolate(raster.triangle_id, tris, scene.corner_normals(), view, proj)
     mask = np.empty((cam.height, cam.width), dtype=np.bool_)
@@ -296,4 +389,4 @@ def render_gbuffer(scene: Scene) -> GBuffer:
     return GBuffer(position=position, normal=normal, geometric_normal=geometric_normal, albedo=albedo,
                    depth=raster.depth, linear_depth=raster.linear_depth, triangle_id=raster.triangle_id,
                    mesh_id=mesh_id, mask=mask, eye=np.asarray(cam.eye, dtype=np.float64),
-                   view_from_world=view, clip_from_view=proj)
+                   view_from_world=view, clip_from_view=proj, scene_digest=scene.digest)

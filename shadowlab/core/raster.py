@@ -24,13 +24,15 @@ The inner loop is ``_raster_band``; everything else prepares its input.
 from __future__ import annotations
 
 import math
+import numbers
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
-from ..vocab.constants import MAX_SIDE
-from ..vocab.errors import ParameterError
+from ..vocab.constants import MAX_COORDINATE, MAX_SIDE, MAX_TRIANGLES
+from ..vocab.errors import ParameterError, show
+from .memory import check_bytes
 
 # Window coordinates are snapped to 1/2**SUBPIXEL_BITS pixel (GL implementations use 8 bits).
 SUBPIXEL_BITS = 8
@@ -113,7 +115,7 @@ def _clip_triangle(tri, m, gx, gy, buf_a, buf_b):
         if z + w < 0.0 or w - z < 0.0 or x + gx * w < 0.0 or gx * w - x < 0.0 or y + gy * w < 0.0 or gy * w - y < 0.0:
             inside = False
     if inside:
-        return 3
+        return 3 if buf_a[0, 3] > 0.0 and buf_a[1, 3] > 0.0 and buf_a[2, 3] > 0.0 else 0
     n = 3
     # (coefficients of x, y, z, w) of each plane: inside when the dot product is >= 0.
     for plane in range(6):
@@ -163,6 +165,11 @@ def _clip_triangle(tri, m, gx, gy, buf_a, buf_b):
                 k += 1
         n = k
         if n < 3:
+            return 0
+    # Only a vertex at clip-space origin (a singular clip_from_world) is inside every plane with
+    # w = 0: drop such a polygon rather than divide by its w.
+    for i in range(n):
+        if buf_a[i, 3] <= 0.0:
             return 0
     return n  # six planes, alternating buffers: the last one wrote into buf_a
 
@@ -250,6 +257,8 @@ def _setup_kernel(triangles, clip_from_world, width, height, gx, gy, counts, off
                 continue
             n = _clip_triangle(triangles[t], clip_from_world, gx, gy, poly, scratch)
             if n < 3:
+                if not count_only and counts[t] > 0:
+                    sub_tri[offsets[t]] = -1  # a reserved slot that turned out empty
                 continue
             _snap_polygon(poly, n, width, height, snapped)
             if count_only:
@@ -430,24 +439,77 @@ def _raster_kernel(band_start, items, band_rows, subs, target, depth_coeffs):
                      RasterResult(depth, second_depth, linear_depth, tri_id), depth_coeffs)
 
 
-def _check_matrix(name, matrix):
-    m = np.asarray(matrix, dtype=np.float64)
-    if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+# The clip-space coordinates of every vertex stay below this magnitude, so the clipping
+# arithmetic (products with the guard band, differences of plane distances) stays finite.
+CLIP_RANGE = 1e280
+# Bytes of one (H, W) render target (depth, second depth, linear depth: float32; id: int32).
+TARGET_BYTES_PER_PIXEL = 16
+# Bytes of the per-triangle setup arrays (counts, offsets: int64) and of one sub-triangle
+# (x, y: int64, z, fx, fy: float64, three each, tri: int32, and its binning).
+SETUP_BYTES_PER_TRIANGLE = 16
+SUB_TRIANGLE_BYTES = 5 * 3 * 8 + 4 + 2 * 8
+
+
+def check_side(name, side) -> int:
+    """An image side: an integer in [1, MAX_SIDE] (an integral float is accepted)."""
+    if isinstance(side, (bool, np.bool_)) or not isinstance(side, (numbers.Integral, numbers.Real)):
+        raise ParameterError(f"{name} must be an integer in [1, {MAX_SIDE}], got {show(side)}")
+    if not isinstance(side, numbers.Integral) and not (math.isfinite(side) and float(side).is_integer()):
+        raise ParameterError(f"{name} must be an integer in [1, {MAX_SIDE}], got {show(side)}")
+    if not 1 <= side <= MAX_SIDE:
+        raise ParameterError(f"{name} must be an integer in [1, {MAX_SIDE}], got {show(side)}")
+    return int(side)
+
+
+def check_matrix(name, matrix, invertible=False) -> np.ndarray:
+    """A finite 4x4 float64 matrix (ParameterError otherwise); with ``invertible``, not singular."""
+    try:
+        m = np.asarray(matrix)
+        if m.dtype.kind not in "fiu" or m.shape != (4, 4):
+            raise ValueError
+        m = np.ascontiguousarray(m, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError(f"{name} must be a finite 4x4 matrix of numbers, got {show(matrix)}") from None
+    if not np.all(np.isfinite(m)):
         raise ParameterError(f"{name} must be a finite 4x4 matrix")
+    if invertible:
+        try:
+            inverse_finite = bool(np.all(np.isfinite(np.linalg.inv(m))))
+        except np.linalg.LinAlgError:
+            inverse_finite = False
+        if not inverse_finite:
+            raise ParameterError(f"{name} must be an invertible 4x4 matrix")
     return m
 
 
-def _check_raster_inputs(triangles, width, height):
+def check_triangles(triangles, name="triangles") -> np.ndarray:
+    """A (T, 3, 3) array of finite real numbers within +-MAX_COORDINATE as contiguous float64."""
     if not isinstance(triangles, np.ndarray) or triangles.ndim != 3 or triangles.shape[1:] != (3, 3):
-        raise ParameterError(f"triangles must be a (T, 3, 3) array, got shape {np.shape(triangles)}")
-    for name, side in (("width", width), ("height", height)):
-        if int(side) != side or not 1 <= side <= MAX_SIDE:
-            raise ParameterError(f"{name} must be an integer in [1, {MAX_SIDE}], got {side}")
+        raise ParameterError(f"{name} must be a (T, 3, 3) array, got shape {np.shape(triangles)}")
+    if triangles.dtype.kind not in "fiu":
+        raise ParameterError(f"{name} must be an array of real numbers, got dtype {triangles.dtype}")
     tris = np.ascontiguousarray(triangles, dtype=np.float64)
-    if not np.all(np.isfinite(tris)):
+    if tris.size and not (np.isfinite(tris.max()) and np.isfinite(tris.min())):
         bad = int(np.flatnonzero(~np.all(np.isfinite(tris), axis=(1, 2)))[0])
         raise ParameterError(f"triangle {bad} has a NaN or infinite vertex")
+    if tris.size and max(-tris.min(), tris.max()) > MAX_COORDINATE:
+        bad = int(np.flatnonzero(np.any(np.abs(tris) > MAX_COORDINATE, axis=(1, 2)))[0])
+        raise ParameterError(f"triangle {bad} has a vertex beyond +-{MAX_COORDINATE:g} world units")
     return tris
+
+
+def _check_projection(m, proj, tris):
+    """The clip-space coordinates stay within CLIP_RANGE and window depth maps back to linear
+    depth (no division by zero for any depth in [0, 1])."""
+    reach = float(max(-tris.min(), tris.max())) if tris.size else 0.0
+    bound = float(np.max(np.abs(m[:, :3]).sum(axis=1) * reach + np.abs(m[:, 3])))
+    if not bound <= CLIP_RANGE:
+        raise ParameterError(f"clip_from_view @ view_from_world takes the triangles beyond the rasterizer's range "
+                             f"(|clip| up to {bound:.3g})")
+    lo, hi = -proj[3, 2] - proj[2, 2], proj[3, 2] - proj[2, 2]  # z_ndc * P32 - P22 at z_ndc = -1, 1
+    if not (lo > 0 and hi > 0) and not (lo < 0 and hi < 0):
+        raise ParameterError("clip_from_view does not map window depth in [0, 1] back to a linear depth "
+                             f"(P22 = {proj[2, 2]:g}, P32 = {proj[3, 2]:g})")
 
 
 def rasterize(triangles: np.ndarray, view_from_world: np.ndarray, clip_from_view: np.ndarray,
@@ -464,12 +526,30 @@ def rasterize(triangles: np.ndarray, view_from_world: np.ndarray, clip_from_view
 
     Returns:
         A :class:`RasterResult`; ``triangle_id`` indexes ``triangles``.
+    Raises ParameterError on bad arguments and ResourceError before allocating buffers
+    that would not fit in memory.
     """
-    tris = _check_raster_inputs(triangles, width, height)
-    view = _check_matrix("view_from_world", view_from_world)
-    proj = _check_matrix("clip_from_view", clip_from_view)
+    tris = check_triangles(triangles)
+    width, height = check_side("width", width), check_side("height", height)
+    if tris.shape[0] > MAX_TRIANGLES:
+        raise ParameterError(f"at most {MAX_TRIANGLES} triangles (int32 ids), got {tris.shape[0]}")
+    view = check_matrix("view_from_world", view_from_world)
+    proj = check_matrix("clip_from_view", clip_from_view)
+    check_bytes(width * height * TARGET_BYTES_PER_PIXEL + tris.shape[0] * SETUP_BYTES_PER_TRIANGLE,
+                f"a {width}x{height} rasterization of {tris.shape[0]:,} triangles")
+    target = RasterResult(np.empty((height, width), dtype=np.float32), np.empty((height, width), dtype=np.float32),
+                          np.empty((height, width), dtype=np.float32), np.empty((height, width), dtype=np.int32))
+    rasterize_into(tris, view, proj, target)
+    return target
+
+
+def rasterize_into(tris: np.ndarray, view: np.ndarray, proj: np.ndarray, target: RasterResult) -> None:
+    """:func:`rasterize` into the (H, W) C-contiguous arrays of ``target`` (cleared here);
+    ``tris`` (T, 3, 3) and the matrices as :func:`check_triangles` and :func:`check_matrix`
+    return them."""
+    height, width = target.depth.shape
     m = proj @ view
-    width, height = int(width), int(height)
+    _check_projection(m, proj, tris)
     # Guard band in NDC units per axis (GUARD_BAND_PX pixels beyond the viewport centre).
     gx = GUARD_BAND_PX / (0.5 * width)
     gy = GUARD_BAND_PX / (0.5 * height)
@@ -480,14 +560,11 @@ def rasterize(triangles: np.ndarray, view_from_world: np.ndarray, clip_from_view
     if n_tris:
         np.cumsum(counts[:-1], out=offsets[1:])
     n_sub = int(counts.sum())
+    check_bytes(n_sub * SUB_TRIANGLE_BYTES, f"the {n_sub:,} clipped triangles of a {width}x{height} rasterization")
     subs = _sub_triangles(n_sub)
     if n_sub:
         _setup_kernel(tris, m, width, height, gx, gy, counts, offsets, subs, False)
     band_start, items = _bin_kernel(subs.y, subs.tri, height, BAND_ROWS)
-
     # Cleared by the kernel (1.0, 1.0, +inf, -1), band by band.
-    target = RasterResult(np.empty((height, width), dtype=np.float32), np.empty((height, width), dtype=np.float32),
-                          np.empty((height, width), dtype=np.float32), np.empty((height, width), dtype=np.int32))
     depth_coeffs = np.array([proj[2, 2], proj[2, 3], proj[3, 2], proj[3, 3]])
     _raster_kernel(band_start, items, BAND_ROWS, subs, target, depth_coeffs)
-    return target

@@ -2,30 +2,35 @@
 
 The format is documented in docs/scene-format.md; every rule enforced here is listed there.
 All positions are world-space (OpenGL right-handed, Y up by convention); angles in degrees.
+
+The dataclasses are valid by construction: ``Camera`` and ``Light`` check their fields with
+the scene file's rules (the same readers, so ``sl.Light(type="spot", ...)`` and a scene file
+give the same one-line SceneError), ``Scene`` checks its parts, its parameters and that its
+triangles fit the int32 triangle ids. :func:`scene_from_dict` checks that the triangles fit in
+memory before each mesh is built.
 """
 from __future__ import annotations
 
 import hashlib
 import json
+import os
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
-from ..vocab.constants import LIGHT_TYPES, MAX_SIDE
-from ..vocab.errors import SceneError, closest
+from ..vocab.constants import (LIGHT_TYPES, MAX_ANGLE_DEG, MAX_COORDINATE, MAX_SCALE, MAX_SIDE, MAX_TRIANGLES,
+                               MAX_DEPTH_RATIO, MIN_FOV_DEG, MIN_HALF_EXTENT)
+from ..vocab.errors import ParameterError, SceneError, closest, escape, show
 from ..vocab.params import check_params, check_scene_params
 from ..vocab.transforms import cube_face_views, look_at, look_at_basis, ortho, perspective
-from .document import Where, check_keys, number, vector
-from .meshes import PRIMITIVES, Mesh, build_mesh, face_normals, load_mesh_file, make_primitive
+from .document import (Where, check_depth, check_keys, file_problem, matrix, number, parse_json, parse_toml,
+                       read_regular_file, vector)
+from .memory import check_triangles
+from .meshes import PRIMITIVES, Mesh, build_mesh, face_normals, load_mesh_file, make_primitive, primitive_triangles
 
 _Where = Where  # the name tests/test_bad_input.py uses
-
-try:  # Python 3.11+
-    import tomllib
-except ModuleNotFoundError:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
 
 
 @dataclass(frozen=True)
@@ -40,6 +45,9 @@ class Camera:
     height: int = 720
     near: float = 0.1
     far: float = 100.0
+
+    def __post_init__(self):
+        read_camera(_document(self, CAMERA_KEYS), Where(None, ("camera",)))
 
     @property
     def view_from_world(self) -> np.ndarray:
@@ -80,6 +88,11 @@ class Light:
     angular_size_deg: float = 0.0
     intensity: float = 1.0
 
+    def __post_init__(self):
+        where = Where(None, ("light",))
+        _check_light_type(self.type, where)
+        read_light(_document(self, LIGHT_KEYS_BY_TYPE[self.type]), where)
+
     @property
     def faces(self) -> int:
         """Number of shadow-map faces: 6 for a point light's cube map, else 1."""
@@ -115,6 +128,22 @@ class Scene:
     meshes: list
     params: dict = field(default_factory=dict)
     source: str | None = None
+
+    def __post_init__(self):
+        if not isinstance(self.camera, Camera):
+            raise SceneError(f"Scene.camera must be a Camera, got {type(self.camera).__name__}")
+        if not isinstance(self.light, Light):
+            raise SceneError(f"Scene.light must be a Light, got {type(self.light).__name__}")
+        if not isinstance(self.meshes, list) or any(not isinstance(m, Mesh) for m in self.meshes):
+            raise SceneError("Scene.meshes must be a list of Mesh (build them with build_mesh)")
+        if not isinstance(self.params, dict):
+            raise ParameterError(f"Scene.params must be a table of technique name -> parameters, got "
+                                 f"{type(self.params).__name__}")
+        check_scene_params(self.params, "params")
+        count = sum(len(m.faces) for m in self.meshes)
+        if count > MAX_TRIANGLES:
+            raise SceneError(f"the scene has {count:,} triangles, more than the {MAX_TRIANGLES:,} triangle ids "
+                             f"(int32) can name")
 
     @cached_property
     def _soup(self):
@@ -170,14 +199,20 @@ class Scene:
     def digest(self) -> str:
         """SHA-256 of everything that determines the rendered buffers."""
         h = hashlib.sha256()
-        h.update(np.ascontiguousarray(self.triangles()).tobytes())
-        h.update(np.ascontiguousarray(self.corner_normals()).tobytes())
-        h.update(np.ascontiguousarray(self.triangle_mesh_id()).tobytes())
-        h.update(self.albedos().tobytes())
+        # The arrays' own buffers are hashed (no bytes copies: a large soup is not duplicated).
+        h.update(np.ascontiguousarray(self.triangles()))
+        h.update(np.ascontiguousarray(self.corner_normals()))
+        h.update(np.ascontiguousarray(self.triangle_mesh_id()))
+        h.update(np.ascontiguousarray(self.albedos()))
         h.update(json.dumps(describe_camera(self.camera), sort_keys=True).encode())
         h.update(json.dumps(describe_light(self.light), sort_keys=True).encode())
         h.update(json.dumps(self.params, sort_keys=True, default=str).encode())
         return h.hexdigest()
+
+    def require_triangles(self, what: str) -> None:
+        """SceneError when the scene has no triangles (``meshes: []``) but ``what`` needs some."""
+        if len(self.triangles()) == 0:
+            raise SceneError(f"{escape(self.source or 'scene')}: meshes is empty: {what} needs at least one triangle")
 
     def degenerate_counts(self) -> dict:
         """{mesh index: number of degenerate triangles skipped} for meshes that had any."""
@@ -220,56 +255,115 @@ TRANSFORM_KEYS = ("translate", "rotate_deg", "scale")
 TOP_KEYS = ("camera", "light", "meshes", "params")
 
 
-def parse_camera(obj, where) -> Camera:
+def _document(obj, keys) -> dict:
+    """The scene-document view of a Camera's or Light's fields (arrays as lists), for its checks."""
+    out = {}
+    for key in keys:
+        value = getattr(obj, key)
+        out[key] = value.tolist() if isinstance(value, np.ndarray) else value
+    return out
+
+
+def _check_basis(position, target, up, where):
+    try:
+        look_at_basis(position, target, up)
+    except SceneError as exc:
+        where.fail(str(exc))
+
+
+def read_camera(obj, where) -> dict:
+    """The checked keyword arguments of a Camera from a scene document's ``camera`` table."""
     check_keys(obj, CAMERA_KEYS, ("eye", "target"), where)
     eye = vector(obj, "eye", where)
     target = vector(obj, "target", where)
     up = vector(obj, "up", where, default=[0.0, 1.0, 0.0])
-    try:
-        look_at_basis(eye, target, up)
-    except SceneError as exc:
-        where.fail(str(exc))
-    near = number(obj, "near", where, default=0.1, lo=0, lo_open=True)
-    far = number(obj, "far", where, default=100.0, lo=near, lo_open=True)
-    return Camera(eye=eye, target=target, up=up,
-                  fov_y_deg=number(obj, "fov_y_deg", where, default=45.0, lo=0, hi=180, lo_open=True, hi_open=True),
+    _check_basis(eye, target, up, where)
+    near = number(obj, "near", where, default=0.1, lo=0, lo_open=True, hi=MAX_COORDINATE)
+    far = number(obj, "far", where, default=100.0, lo=near, lo_open=True, hi=MAX_COORDINATE)
+    kwargs = dict(eye=eye, target=target, up=up,
+                  fov_y_deg=_fov(obj, where, 45.0),
                   width=number(obj, "width", where, default=1280, lo=1, hi=MAX_SIDE, integer=True),
                   height=number(obj, "height", where, default=720, lo=1, hi=MAX_SIDE, integer=True),
                   near=near, far=far)
+    _check_depth_ratio(obj, near, far, where)
+    _check_projection(perspective(kwargs["fov_y_deg"], kwargs["width"] / kwargs["height"], near, far), where)
+    return kwargs
 
 
-def parse_light(obj, where) -> Light:
+def _fov(obj, where, default) -> float:
+    fov = number(obj, "fov_y_deg", where, default=default, lo=0, hi=180, lo_open=True, hi_open=True)
+    if fov < MIN_FOV_DEG:
+        (where / "fov_y_deg").fail(f"must be >= {MIN_FOV_DEG} degrees (a narrower view overflows the projection), "
+                                   f"got {show(obj['fov_y_deg'])}")
+    return fov
+
+
+def _check_depth_ratio(obj, near, far, where):
+    """A perspective projection's far / near is at most MAX_DEPTH_RATIO (float32 window depth)."""
+    if far > MAX_DEPTH_RATIO * near:
+        (where / ("near" if "near" in obj else "far")).fail(
+            f"far / near is {far / near:.3g}, more than {MAX_DEPTH_RATIO:g}: a float32 depth buffer cannot separate "
+            f"the depths (near {near:g}, far {far:g})")
+
+
+def _check_projection(proj, where):
+    if not np.all(np.isfinite(proj)):
+        where.fail("near, far and the field of view give a projection that is not finite")
+
+
+def parse_camera(obj, where) -> Camera:
+    return Camera(**read_camera(obj, where))
+
+
+def _check_light_type(kind, where):
+    if not isinstance(kind, str) or kind not in LIGHT_TYPES:
+        (where / "type").fail(f"unknown light type {show(kind)}{closest(kind, LIGHT_TYPES)}; "
+                              f"choose one of {', '.join(LIGHT_TYPES)}")
+
+
+def read_light(obj, where) -> dict:
+    """The checked keyword arguments of a Light from a scene document's ``light`` table."""
     check_keys(obj, LIGHT_KEYS, ("type", "position"), where)
     kind = obj["type"]
-    if kind not in LIGHT_TYPES:
-        (where / "type").fail(f"unknown light type {kind!r}{closest(kind, LIGHT_TYPES)}; "
-                              f"choose one of {', '.join(LIGHT_TYPES)}")
+    _check_light_type(kind, where)
     for key in obj:
         if key not in LIGHT_KEYS_BY_TYPE[kind]:
             hint = " (directional lights take angular_size_deg)" if key == "size" else ""
             (where / key).fail(f"'{key}' does not apply to a {kind} light{hint}")
     position = vector(obj, "position", where)
-    near = number(obj, "near", where, default=0.5, lo=0, lo_open=True)
-    far = number(obj, "far", where, default=50.0, lo=near, lo_open=True)
+    near = number(obj, "near", where, default=0.5, lo=0, lo_open=True, hi=MAX_COORDINATE)
+    far = number(obj, "far", where, default=50.0, lo=near, lo_open=True, hi=MAX_COORDINATE)
     kwargs = dict(type=kind, position=position, near=near, far=far,
                   resolution=number(obj, "resolution", where, default=2048, lo=1, hi=MAX_SIDE, integer=True),
-                  intensity=number(obj, "intensity", where, default=1.0, lo=0))
+                  intensity=number(obj, "intensity", where, default=1.0, lo=0, hi=MAX_COORDINATE))
     if kind != "point":
         target = vector(obj, "target", where)
         up = vector(obj, "up", where, default=[0.0, 1.0, 0.0])
-        try:
-            look_at_basis(position, target, up)
-        except SceneError as exc:
-            where.fail(str(exc))
+        _check_basis(position, target, up, where)
         kwargs.update(target=target, up=up)
+    if kind != "directional":
+        _check_depth_ratio(obj, near, far, where)
     if kind == "spot":
-        kwargs["fov_y_deg"] = number(obj, "fov_y_deg", where, default=60.0, lo=0, hi=180, lo_open=True, hi_open=True)
+        kwargs["fov_y_deg"] = _fov(obj, where, 60.0)
+        _check_projection(perspective(kwargs["fov_y_deg"], 1.0, near, far), where)
     if kind == "directional":
-        kwargs["half_extent"] = number(obj, "half_extent", where, default=10.0, lo=0, lo_open=True)
+        kwargs["half_extent"] = number(obj, "half_extent", where, default=10.0, lo=0, lo_open=True,
+                                       hi=MAX_COORDINATE)
+        if kwargs["half_extent"] < MIN_HALF_EXTENT:
+            (where / "half_extent").fail(f"must be >= {MIN_HALF_EXTENT:g} world units (a narrower box overflows the "
+                                         f"projection), got {show(obj['half_extent'])}")
         kwargs["angular_size_deg"] = number(obj, "angular_size_deg", where, default=0.0, lo=0, hi=90, hi_open=True)
+        h = kwargs["half_extent"]
+        _check_projection(ortho(-h, h, -h, h, near, far), where)
     else:
-        kwargs["size"] = number(obj, "size", where, default=0.0, lo=0)
-    return Light(**kwargs)
+        kwargs["size"] = number(obj, "size", where, default=0.0, lo=0, hi=MAX_COORDINATE)
+    if kind == "point":
+        _check_projection(perspective(90.0, 1.0, near, far), where)
+    return kwargs
+
+
+def parse_light(obj, where) -> Light:
+    return Light(**read_light(obj, where))
 
 
 def _rotation(rx, ry, rz):
@@ -286,29 +380,25 @@ def parse_transform(value, where) -> np.ndarray:
     """A 4x4 world_from_object matrix from a row-major 4x4 list or a translate/rotate/scale table.
 
     The table form is M = T @ Rz @ Ry @ Rx @ S (scale first, then rotate about X, Y, Z, then translate).
+    A matrix must be affine (bottom row [0, 0, 0, 1]) and not singular; entries are numbers.
     """
     if isinstance(value, list):
-        if len(value) != 4 or any(not isinstance(r, list) or len(r) != 4 for r in value):
-            where.fail("a transform matrix must be 4 rows of 4 numbers (row-major)")
-        try:
-            m = np.array(value, dtype=np.float64)
-        except (TypeError, ValueError):
-            where.fail("a transform matrix must be 4 rows of 4 numbers (row-major)")
-        if not np.all(np.isfinite(m)):
-            where.fail("transform matrix must be finite")
+        m = matrix(value, where, limit=MAX_SCALE)
         if abs(np.linalg.det(m[:3, :3])) == 0.0:
             where.fail("transform matrix is singular")
+        if not np.array_equal(m[3], [0.0, 0.0, 0.0, 1.0]):
+            where.fail(f"the bottom row must be [0, 0, 0, 1] (an affine transform), got {show(m[3].tolist())}")
         return m
     check_keys(value, TRANSFORM_KEYS, (), where)
     m = np.eye(4)
     scale = value.get("scale", 1.0)
     if isinstance(scale, (int, float)) and not isinstance(scale, bool):
-        s = np.full(3, number(value, "scale", where, default=1.0))
+        s = np.full(3, number(value, "scale", where, default=1.0, lo=-MAX_SCALE, hi=MAX_SCALE))
     else:
-        s = vector(value, "scale", where)
+        s = vector(value, "scale", where, limit=MAX_SCALE)
     if np.any(s == 0):
         (where / "scale").fail("scale must not be zero")
-    rot = _rotation(*vector(value, "rotate_deg", where, default=[0.0, 0.0, 0.0]))
+    rot = _rotation(*vector(value, "rotate_deg", where, default=[0.0, 0.0, 0.0], limit=MAX_ANGLE_DEG))
     m[:3, :3] = rot @ np.diag(s)
     m[:3, 3] = vector(value, "translate", where, default=[0.0, 0.0, 0.0])
     return m
@@ -321,24 +411,27 @@ def parse_albedo(obj, where):
     if isinstance(value, (int, float)) and not isinstance(value, bool):
         arr = np.full(3, number(obj, "albedo", where, lo=0, hi=1))
     else:
-        arr = vector(obj, "albedo", where)
+        arr = vector(obj, "albedo", where, limit=np.inf)
         if np.any(arr < 0) or np.any(arr > 1):
             (where / "albedo").fail(f"must be in [0, 1], got {arr.tolist()}")
     return arr.astype(np.float32)
 
 
-def parse_mesh(obj, where, base_dir: Path) -> Mesh:
+def parse_mesh(obj, where, base_dir: Path, triangles_before: int = 0) -> Mesh:
+    """One ``meshes`` entry as a world-space Mesh; the scene's triangles so far plus this mesh's
+    must fit in memory (checked before a primitive is created or a file's mesh is built)."""
     check_keys(obj, MESH_KEYS, (), where)
     if ("path" in obj) == ("primitive" in obj):
         where.fail("each mesh needs exactly one of 'path' or 'primitive'")
     if "primitive" in obj:
         kind = obj["primitive"]
-        if kind not in PRIMITIVES:
-            (where / "primitive").fail(f"unknown primitive {kind!r}{closest(kind, PRIMITIVES)}; "
+        if not isinstance(kind, str) or kind not in PRIMITIVES:
+            (where / "primitive").fail(f"unknown primitive {show(kind)}{closest(kind, PRIMITIVES)}; "
                                        f"choose one of {', '.join(PRIMITIVES)}")
         for key in ("size", "extents", "radius", "subdivisions"):
             if key in obj and key not in PRIMITIVE_KEYS[kind]:
                 (where / key).fail(f"'{key}' does not apply to a {kind}")
+        check_triangles(triangles_before + primitive_triangles(kind, obj, where), str(where))
         vertices, faces = make_primitive(kind, obj, where)
         default_smooth, name = kind == "icosphere", obj.get("name", kind)
     else:
@@ -350,57 +443,54 @@ def parse_mesh(obj, where, base_dir: Path) -> Mesh:
         path = Path(obj["path"])
         path = path if path.is_absolute() else base_dir / path
         vertices, faces = load_mesh_file(path, where)
+        check_triangles(triangles_before + len(faces), str(where))
         default_smooth, name = True, obj.get("name", path.name)
     world_from_object = parse_transform(obj["transform"], where / "transform") if "transform" in obj else np.eye(4)
     smooth = obj.get("smooth", default_smooth)
     if not isinstance(smooth, bool):
-        (where / "smooth").fail(f"must be true or false, got {smooth!r}")
+        (where / "smooth").fail(f"must be true or false, got {show(smooth)}")
     if not isinstance(name, str):
-        (where / "name").fail("must be a string")
+        (where / "name").fail(f"must be a string, got {show(name)}")
     return build_mesh(vertices, faces, world_from_object, parse_albedo(obj, where), smooth, name, where)
 
 
 def scene_from_dict(data, source=None, base_dir=None) -> Scene:
     """Build a :class:`Scene` from the parsed JSON/TOML document (see docs/scene-format.md)."""
     where = Where(source)
+    check_depth(data, source)
     check_keys(data, TOP_KEYS, ("camera", "light", "meshes"), where)
     camera = parse_camera(data["camera"], where / "camera")
     light = parse_light(data["light"], where / "light")
     meshes_obj = data["meshes"]
     if not isinstance(meshes_obj, list):
         (where / "meshes").fail("must be a list of meshes")
-    base = Path(base_dir) if base_dir is not None else Path.cwd()
-    meshes = [parse_mesh(m, where / "meshes" / i, base) for i, m in enumerate(meshes_obj)]
     params = data.get("params", {})
     if not isinstance(params, dict):
         (where / "params").fail("must be a table of technique name -> parameters")
     check_scene_params(params, str(where / "params"))
+    if base_dir is not None and not isinstance(base_dir, (str, os.PathLike)):
+        raise SceneError(f"base_dir must be a path, got {type(base_dir).__name__}")
+    base = Path(base_dir) if base_dir is not None else Path.cwd()
+    meshes, triangles = [], 0
+    for i, m in enumerate(meshes_obj):
+        meshes.append(parse_mesh(m, where / "meshes" / i, base, triangles))
+        triangles += len(meshes[-1].faces)
     return Scene(camera=camera, light=light, meshes=meshes, params=params, source=source)
 
 
 def load_scene(path) -> Scene:
     """Load a scene file (``.json`` or ``.toml``); raises SceneError/MeshError naming the problem."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise SceneError(f"a scene file is named by a path, got {type(path).__name__}")
     path = Path(path)
-    if not path.is_file():
-        raise SceneError(f"{path}: scene file not found")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SceneError(f"{path}: cannot read scene file: {exc}") from None
     suffix = path.suffix.lower()
-    if suffix == ".toml":
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            message = str(exc)
-            if "end of document" in message:  # Python < 3.14 gives no line for this case
-                message = message.replace("at end of document", f"at line {len(text.splitlines())}, the end of the file")
-            raise SceneError(f"{path}: invalid TOML: {message}") from None
-    elif suffix == ".json":
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise SceneError(f"{path}: invalid JSON at line {exc.lineno}, column {exc.colno}: {exc.msg}") from None
-    else:
-        raise SceneError(f"{path}: unknown scene file type '{suffix}' (use .json or .toml)")
-    return scene_from_dict(data, source=str(path), base_dir=path.parent)
+    if suffix not in (".json", ".toml") and not file_problem(path):
+        raise SceneError(escape(f"{path}: unknown scene file type '{suffix}' (use .json or .toml)"))
+    data = read_regular_file(path, "scene file")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SceneError(escape(f"{path}: cannot read scene file: not UTF-8 text ({exc.reason} at byte "
+                                f"{exc.start})")) from None
+    doc = parse_toml(text, path) if suffix == ".toml" else parse_json(text, path)
+    return scene_from_dict(doc, source=str(path), base_dir=path.parent)

@@ -1,12 +1,19 @@
 """Shading: Lambert times visibility plus a small ambient term, and image encoding.
 
-``shade`` returns linear RGB; ``to_srgb8`` gamma-encodes it for PNG files.
+``shade`` returns linear RGB; ``to_srgb8`` gamma-encodes it for PNG files. Both work in bands
+of SHADE_BAND_ROWS rows, so their float64 scratch stays small whatever the image size (the
+result is the same element by element).
 """
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
-from ..vocab.errors import ParameterError
+from ..vocab.constants import LIGHT_TYPES
+from ..vocab.errors import ParameterError, show
+from .buffers import SHADE_BAND_ROWS, GBuffer
+from .scene import Scene
 
 # Fraction of the albedo seen in full shadow, so shadowed shapes stay readable.
 AMBIENT = 0.15
@@ -23,27 +30,79 @@ def light_directions(light, position: np.ndarray) -> np.ndarray:
     return to_light / np.where(length > 0, length, 1.0)
 
 
+def _check_shade(scene, gb, vis, ambient):
+    light = getattr(scene, "light", None)
+    if not isinstance(getattr(light, "type", None), str) or light.type not in LIGHT_TYPES:
+        raise ParameterError(f"shade needs a scene whose light type is one of {', '.join(LIGHT_TYPES)}, got "
+                             f"{show(getattr(light, 'type', None))}")
+    if not isinstance(getattr(light, "intensity", None), numbers.Real) or not np.isfinite(light.intensity):
+        raise ParameterError(f"the light's intensity must be a finite number, got {show(light.intensity)}")
+    if not isinstance(gb, GBuffer):
+        raise ParameterError(f"expected a GBuffer, got {type(gb).__name__}")
+    if isinstance(scene, Scene) and gb.scene_digest is not None and gb.scene_digest != scene.digest:
+        raise ParameterError("the G-buffer was rendered from another scene than the one given to shade")
+    mask = gb.mask
+    if not isinstance(mask, np.ndarray) or mask.ndim != 2 or mask.dtype != np.bool_:
+        raise ParameterError(f"GBuffer.mask must be an (H, W) bool array, got {show(getattr(mask, 'shape', mask))}")
+    for name in ("position", "normal", "albedo"):
+        a = getattr(gb, name)
+        if not isinstance(a, np.ndarray) or a.shape != mask.shape + (3,) or a.dtype.kind != "f":
+            raise ParameterError(f"GBuffer.{name} must be an {mask.shape + (3,)} float array, got "
+                                 f"{getattr(a, 'dtype', type(a).__name__)} {np.shape(a)}")
+    if not isinstance(vis, np.ndarray) and not isinstance(vis, (list, tuple)):
+        raise ParameterError(f"visibility must be an (H, W) array, got {type(vis).__name__}")
+    vis = np.asarray(vis)
+    if vis.shape != mask.shape:
+        raise ParameterError(f"visibility has shape {vis.shape}, the G-buffer {mask.shape}")
+    if vis.dtype.kind not in "fiub":
+        raise ParameterError(f"visibility must be numbers, got dtype {vis.dtype}")
+    if isinstance(ambient, (bool, np.bool_)) or not isinstance(ambient, numbers.Real) or not 0.0 <= ambient <= 1.0:
+        raise ParameterError(f"ambient must be in [0, 1], got {show(ambient)}")
+    return vis
+
+
 def shade(scene, gb, vis: np.ndarray, ambient: float = AMBIENT) -> np.ndarray:
     """Lambert shading of the G-buffer under the scene's light, times ``vis``.
 
     Returns (H, W, 3) float32 linear RGB: albedo * (ambient + intensity * max(n.l, 0) * vis),
     and BACKGROUND_RGB where nothing was drawn.
     """
-    vis = np.asarray(vis)
-    if vis.shape != gb.mask.shape:
-        raise ParameterError(f"visibility has shape {vis.shape}, the G-buffer {gb.mask.shape}")
-    if not 0.0 <= ambient <= 1.0:
-        raise ParameterError(f"ambient must be in [0, 1], got {ambient}")
-    l_dir = light_directions(scene.light, gb.position)
-    n_dot_l = np.clip(np.sum(gb.normal * l_dir, axis=-1), 0.0, None)
-    radiance = ambient + scene.light.intensity * n_dot_l * vis
-    image = gb.albedo * radiance[..., None]
-    image[~gb.mask] = BACKGROUND_RGB
-    return image.astype(np.float32)
+    vis = _check_shade(scene, gb, vis, ambient)
+    out = np.empty(gb.mask.shape + (3,), dtype=np.float32)
+    for r0 in range(0, out.shape[0], SHADE_BAND_ROWS):
+        rows = slice(r0, r0 + SHADE_BAND_ROWS)
+        band = vis[rows]
+        if not np.all((band >= 0) & (band <= 1)):
+            raise ParameterError(f"visibility must be in [0, 1] (1 = lit); rows {r0}..{r0 + len(band) - 1} are not")
+        with np.errstate(invalid="ignore", over="ignore"):
+            l_dir = light_directions(scene.light, gb.position[rows])
+            n_dot_l = np.clip(np.sum(gb.normal[rows] * l_dir, axis=-1), 0.0, None)
+            radiance = ambient + scene.light.intensity * n_dot_l * band
+            image = gb.albedo[rows] * radiance[..., None]
+        covered = gb.mask[rows]
+        if not np.all(np.isfinite(image[covered])):
+            raise ParameterError(f"the G-buffer's position, normal or albedo is not finite on a covered pixel of rows "
+                                 f"{r0}..{r0 + len(band) - 1}")
+        image[~covered] = BACKGROUND_RGB
+        out[rows] = image
+    return out
 
 
 def to_srgb8(linear: np.ndarray) -> np.ndarray:
     """Encode linear values in [0, 1] (any shape) with the sRGB transfer curve to uint8."""
+    linear = np.asarray(linear)
+    if linear.dtype.kind not in "fiub":
+        raise ParameterError(f"to_srgb8 needs numbers, got dtype {linear.dtype}")
+    out = np.empty(linear.shape, dtype=np.uint8)
+    if linear.ndim < 2:
+        out[...] = _srgb8(linear)
+        return out
+    for r0 in range(0, linear.shape[0], SHADE_BAND_ROWS):
+        out[r0:r0 + SHADE_BAND_ROWS] = _srgb8(linear[r0:r0 + SHADE_BAND_ROWS])
+    return out
+
+
+def _srgb8(linear):
     x = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)
     srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
     return np.round(srgb * 255.0).astype(np.uint8)

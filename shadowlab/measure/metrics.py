@@ -48,7 +48,7 @@ import math
 import numpy as np
 
 from ..vocab.constants import DIRECTIONAL, LIGHT_TYPE_CODES, POINT
-from ..vocab.errors import ParameterError
+from ..vocab.errors import ParameterError, escape, show
 from .masks import DARK_THRESHOLD, cube_faces, dilate, shadow_boundary, valid_pixels
 # Also read as metrics.* by report.py, plots.py and docs/make_lecture_figures.py (masks.py is their home).
 
@@ -147,6 +147,28 @@ def compare(vis, reference, gb, sm=None, *, facing_only: bool = True, edge_band_
 # Penumbra width along a line
 
 
+def check_line(line, shape):
+    """``line`` as ((row0, col0), (row1, col1)) floats, each point a pixel of an image of ``shape``
+    (pixel centres at integers: rows in [0, H - 1], columns in [0, W - 1]); None stays None.
+    ParameterError, one line, on anything else."""
+    if line is None:
+        return None
+    h, w = shape
+    try:
+        (r0, c0), (r1, c1) = line
+        points = [(float(r0), float(c0)), (float(r1), float(c1))]
+    except (TypeError, ValueError, OverflowError):
+        raise ParameterError(f"the profile line must be ((row0, col0), (row1, col1)) in pixels, got {show(line)}") \
+            from None
+    for r, c in points:
+        if not (math.isfinite(r) and math.isfinite(c)):
+            raise ParameterError(f"the profile line must have finite pixel coordinates, got {show(line)}")
+        if not (0.0 <= r <= h - 1 and 0.0 <= c <= w - 1):
+            raise ParameterError(f"the profile line's point (row {r:g}, col {c:g}) is outside the {w}x{h} image "
+                                 f"(rows 0..{h - 1}, columns 0..{w - 1})")
+    return tuple(points)
+
+
 def profile(image, gb, line, samples: int | None = None):
     """Values of ``image`` along an image line, with world arc length.
 
@@ -159,7 +181,7 @@ def profile(image, gb, line, samples: int | None = None):
         accumulated between consecutive samples' surface points), the image values, and the
         (row, col) integer pixel of each sample. Uncovered samples are dropped.
     """
-    (r0, c0), (r1, c1) = line
+    (r0, c0), (r1, c1) = check_line(line, gb.mask.shape)
     length = math.hypot(r1 - r0, c1 - c0)
     n = max(2, int(math.ceil(length)) + 1) if samples is None else int(samples)
     t = np.linspace(0.0, 1.0, n)
@@ -358,10 +380,14 @@ def contact_setup(scene, gb, caster: str | None = None, receiver: str | None = N
     names = [m.name for m in scene.meshes]
     if receiver is not None:
         if receiver not in names:
-            raise ParameterError(f"no mesh named '{receiver}' (meshes: {', '.join(names)})")
+            raise ParameterError(f"no mesh named {show(receiver)} (meshes: {', '.join(map(escape, names))})")
         rid = names.index(receiver)
     else:
+        if not names:
+            return None, "the scene has no meshes"
         counts = np.bincount(np.asarray(gb.mesh_id)[gb.mask], minlength=len(names))
+        if not counts.any():
+            return None, "the camera sees no surface"
         rid = int(np.argmax(counts))
     sel = np.asarray(gb.mask) & (np.asarray(gb.mesh_id) == rid)
     if not sel.any():
@@ -369,9 +395,9 @@ def contact_setup(scene, gb, caster: str | None = None, receiver: str | None = N
     normal = np.asarray(gb.geometric_normal, dtype=np.float64)[sel].mean(axis=0)
     normal /= np.linalg.norm(normal)
     plane_d = float(np.median(np.asarray(gb.position, dtype=np.float64)[sel] @ normal))
-    candidates = [names.index(caster)] if caster is not None else [i for i in range(len(names)) if i != rid]
     if caster is not None and caster not in names:
-        raise ParameterError(f"no mesh named '{caster}' (meshes: {', '.join(names)})")
+        raise ParameterError(f"no mesh named {show(caster)} (meshes: {', '.join(map(escape, names))})")
+    candidates = [names.index(caster)] if caster is not None else [i for i in range(len(names)) if i != rid]
     footprint_px = 2.0 * np.median(np.asarray(gb.linear_depth, dtype=np.float64)[sel]) / (
         gb.clip_from_view[1, 1] * gb.mask.shape[0])
     fallback = None

@@ -4,7 +4,7 @@
 :class:`Run` s; :func:`run_compare` renders the two passes once, traces the hard (1 ray) and
 soft (``samples`` rays) references, runs every technique and measures it with
 :func:`shadowlab.measure.metrics.compare`; :func:`write_compare` writes the files below into
-a folder (each atomically, see shadowlab.core.files), the figures drawn by
+a folder (as one set, see shadowlab.core.files), the figures drawn by
 :mod:`shadowlab.measure.plots`. The command-line syntax of techniques, sweeps and ``--set``
 is parsed by the CLI (shadowlab.cli.measure).
 
@@ -49,12 +49,12 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from ..vocab.constants import HARD_TECHNIQUES, SOFT_TECHNIQUES
-from ..vocab.errors import ParameterError
-from ..vocab.params import TECHNIQUE_PARAMS, check_params
+from ..vocab.errors import ParameterError, SceneError
+from ..vocab.params import TECHNIQUE_PARAMS, check_params, check_seed
 from ..core.scene import describe_camera, describe_light
 from ..core.buffers import render_gbuffer, render_shadow_map
 from ..core.techniques import visibility
-from ..core.files import atomic_write_bytes, prepare_out_dir, save_json, save_npy
+from ..core.files import OutputSet
 from . import metrics
 from .raytrace import RayCaster
 from .reference import reference_visibility
@@ -185,7 +185,12 @@ def run_compare(scene, runs, samples: int = 256, seed: int = 0, progress: bool =
         line: ((row0, col0), (row1, col1)) penumbra-profile line, default
             :func:`shadowlab.measure.metrics.auto_profile_line` on the soft reference;
         contact: 'CASTER' or 'CASTER@RECEIVER' mesh names for the contact gap (default: automatic).
+    Raises SceneError when nothing is comparable (no triangles, or the camera sees none) and
+    ParameterError on a bad line or seed, before anything is traced.
     """
+    scene.require_triangles("compare")
+    line = metrics.check_line(line, (scene.camera.height, scene.camera.width))
+    seed = check_seed(seed, "the reference seed")
     timings = {}
     t0 = time.perf_counter()
     sm = render_shadow_map(scene)
@@ -193,6 +198,8 @@ def run_compare(scene, runs, samples: int = 256, seed: int = 0, progress: bool =
     t0 = time.perf_counter()
     gb = render_gbuffer(scene)
     timings["camera_pass_s"] = time.perf_counter() - t0
+    if not gb.mask.any():
+        raise SceneError(f"{scene.source or 'scene'}: the camera sees no surface: compare has no pixel to measure")
     t0 = time.perf_counter()
     caster = RayCaster(scene.triangles())
     timings["bvh_build_s"] = time.perf_counter() - t0
@@ -359,29 +366,21 @@ def report_markdown(res, files) -> str:
     return "\n".join(lines) + "\n"
 
 
-
-
 def write_compare(out_dir, res) -> list:
-    """Write every file of ``shadowlab compare`` (module docstring) into ``out_dir``; returns names."""
-    out = prepare_out_dir(out_dir)
-    names = []
-    save_npy(out / "reference_hard.npy", res["reference_hard"].astype(np.float32))
-    save_npy(out / "reference_soft.npy", res["reference_soft"].astype(np.float32))
-    names += ["reference_hard.npy", "reference_soft.npy"]
+    """Write every file of ``shadowlab compare`` (module docstring) into ``out_dir`` as one set
+    (shadowlab.core.files: the previous compare's files there are replaced whole); returns names."""
     title = f"{res['scene'].source or 'scene'}"
     base = [r for r in res["runs"] if r["sweep"] is None]
     sweeps = [r for r in res["runs"] if r["sweep"] is not None]
-    contact_sheet(res, base, out / "contact_sheet.png", title)
-    names.append("contact_sheet.png")
-    if sweeps:
-        contact_sheet(res, sweeps, out / "contact_sheet_sweeps.png", title + " — sweeps")
-        names.append("contact_sheet_sweeps.png")
-    plot_bias_tradeoff(res, out / "plot_bias_tradeoff.png")
-    plot_penumbra_profile(res, out / "plot_penumbra_profile.png")
-    plot_error_vs_samples(res, out / "plot_error_vs_samples.png")
-    names += ["plot_bias_tradeoff.png", "plot_penumbra_profile.png", "plot_error_vs_samples.png"]
-    save_json(out / "report.json", report_dict(res))
-    names.append("report.json")
-    atomic_write_bytes(out / "report.md", report_markdown(res, names).encode())
-    names.append("report.md")
-    return names
+    with OutputSet(out_dir, "compare") as out:
+        out.save_npy("reference_hard.npy", res["reference_hard"].astype(np.float32))
+        out.save_npy("reference_soft.npy", res["reference_soft"].astype(np.float32))
+        contact_sheet(res, base, out.path("contact_sheet.png"), title)
+        if sweeps:
+            contact_sheet(res, sweeps, out.path("contact_sheet_sweeps.png"), title + " — sweeps")
+        plot_bias_tradeoff(res, out.path("plot_bias_tradeoff.png"))
+        plot_penumbra_profile(res, out.path("plot_penumbra_profile.png"))
+        plot_error_vs_samples(res, out.path("plot_error_vs_samples.png"))
+        out.save_json("report.json", report_dict(res))
+        out.write_bytes("report.md", report_markdown(res, out.names).encode())
+    return list(out.names)

@@ -38,3 +38,34 @@ MAX_KERNEL_SIDE = 255
 MAX_SEED = 2**31 - 1
 # Refuse a render whose buffers would need more than this fraction of the available memory.
 MEMORY_FRACTION = 0.8
+# Triangle ids are int32: no scene may have more triangles than this (memory usually binds first).
+MAX_TRIANGLES = 2**31 - 1
+
+# Scene documents. World coordinates and lengths (positions, distances, sizes, vertices after
+# their transform) are at most this in magnitude: squares and cross products stay finite in
+# float64, positions representable in the float32 G-buffer, and far below it nothing degenerates.
+MAX_COORDINATE = 1e12
+# Smallest field of view, degrees: below it the projection's scale (1 / tan) overflows the
+# interpolation's products.
+MIN_FOV_DEG = 0.01
+# Smallest half width of a directional light's box (world units), for the same reason.
+MIN_HALF_EXTENT = 1e-6
+# Largest far / near of a perspective camera or light: window depth is stored in float32
+# (24-bit mantissa), which separates depths only up to about 1.7e7 near; beyond, a surface's
+# depth rounds to 1.0, the empty depth, and it vanishes from the buffer.
+MAX_DEPTH_RATIO = 1e6
+# Largest transform scale factor and |matrix entry|; largest |rotation| in degrees.
+MAX_SCALE = 1e9
+MAX_ANGLE_DEG = 1e6
+# A scene file is small (meshes are separate files): refuse reading a larger one.
+MAX_SCENE_FILE_BYTES = 64 * 2**20
+# Deepest nesting of lists and tables a scene document may have (a transform matrix is 5 deep).
+MAX_DOCUMENT_DEPTH = 32
+
+# Upper bound of every technique parameter in texels (disk radius, normal offset, PCSS regions):
+# a filter wider than this is no longer a neighbourhood of the receiver's texel.
+MAX_TEXELS = 1024.0
+# Upper bound of world-unit technique parameters (light size, linear-depth biases).
+MAX_WORLD = MAX_COORDINATE
+# Seeds of the ray-traced reference's jitter hash are unsigned 64-bit integers.
+MAX_REFERENCE_SEED = 2**64 - 1

@@ -35,11 +35,17 @@ def look_at_basis(eye, target, up):
     eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
     forward = target - eye
     length = np.linalg.norm(forward)
+    if np.isinf(length):
+        raise SceneError("eye and target are too far apart: the view direction's length overflows")
     if not np.isfinite(length) or length == 0.0:
         raise SceneError("eye and target coincide: the view direction has zero length")
     forward = forward / length
     up_length = np.linalg.norm(up)
-    if not np.isfinite(up_length) or up_length == 0.0:
+    if np.isinf(up_length):
+        raise SceneError("up vector is too long: its length overflows")
+    if not np.isfinite(up_length):
+        raise SceneError("up vector is not finite")
+    if up_length == 0.0:
         raise SceneError("up vector has zero length")
     right = np.cross(forward, up / up_length)
     sin = np.linalg.norm(right)

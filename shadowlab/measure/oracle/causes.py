@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from ...vocab.constants import BIASED_TECHNIQUES
-from ...vocab.params import check_params
+from ...vocab.params import TECHNIQUE_PARAMS, check_params
 from ..masks import n_dot_l
 from .conventions import Convention
 from .difference import buffer_difference
@@ -50,8 +50,9 @@ def _bias_candidates(technique: str, params: dict):
         return
     if params["constant_bias"] > 0 or params["slope_bias"] > 0 or params["normal_offset"] > 0:
         yield "bias_too_small", technique, dict(params, constant_bias=0.0, slope_bias=0.0, normal_offset=0.0)
-    bigger = dict(params, constant_bias=params["constant_bias"] * BIAS_SCALE,
-                  slope_bias=params["slope_bias"] * BIAS_SCALE, max_bias=params["max_bias"] * BIAS_SCALE)
+    # Scaled within the parameters' range (window depth <= 1).
+    bigger = dict(params, **{k: min(params[k] * BIAS_SCALE, TECHNIQUE_PARAMS[technique][k].hi)
+                             for k in ("constant_bias", "slope_bias", "max_bias")})
     if bigger["constant_bias"] == 0 and bigger["slope_bias"] == 0:
         bigger.update(check_params("bias", {}), **{k: v for k, v in params.items() if k not in
                                                      ("constant_bias", "slope_bias", "max_bias")})

@@ -20,7 +20,7 @@ from .causes import likely_causes
 from .conventions import DepthFrame, has_channels, parse_convention, plausible_conventions, select_channel, to_shadowlab
 from .difference import buffer_difference, difference_summary
 from .export import EXPORT_VERSION
-from .files import BufferFileError, LoadedBuffer, load_buffer
+from .files import CHANNEL_NAMES, BufferFileError, LoadedBuffer, load_buffer
 from .pictures import write_check
 from .where import regions, where_summary
 from .renders import our_buffer
@@ -106,7 +106,9 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
         raise ParameterError(f"--reference-samples must be an integer >= 0, got {reference_samples!r}")
     base, fixed = parse_convention(conventions)
     if loaded is None:
-        loaded = load_buffer(theirs_path, array=array, kind=kind)
+        # At most the expected buffer's values in every channel: checked from the file's header.
+        max_values = math.prod(_expected_shape(kind, scene)) * len(CHANNEL_NAMES)
+        loaded = load_buffer(theirs_path, array=array, kind=kind, max_values=max_values)
     tol = max(tol, 0.5 * loaded.quantum)
     raw = _fit_layout(loaded.data, kind, scene)
 
@@ -156,6 +158,8 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
         _check_shape(theirs, kind, scene, loaded.path)
         if base_result is None:
             base_result = result
+    if not np.isfinite(theirs).any():
+        raise BufferFileError(f"{loaded.path}: no finite value (all NaN or infinite{' after the convention ' + ','.join(used.tokens()) if used.tokens() else ''}): nothing to compare")
     agree = result["fraction"] <= frac
 
     where = where_summary(result["differ"], regions(kind, gb=gb, sm=sm, ours=ours, scene=scene))
@@ -195,9 +199,13 @@ def _reference_quality(scene, gb, kind, technique, theirs, ours, tol, samples) -
         import embreex  # noqa: F401
     except ImportError:
         return {"skipped": "the ray-traced reference needs embreex: pip install shadowlab[oracle]"}
+    mask = gb.mask
+    if not mask.any():
+        return {"skipped": "the camera sees no surface: there is no shadow to compare with the reference"}
+    if not np.isfinite(theirs[mask]).any():
+        return {"skipped": "their buffer has no finite value on a surface the camera sees"}
     n = 1 if technique in HARD_TECHNIQUES else int(samples)
     ref = reference_visibility(scene, gb, samples=n).astype(np.float64)
-    mask = gb.mask
     out = {"samples": n, "kind": "hard" if n == 1 else "soft"}
     for name, buf in (("theirs", theirs), ("ours", ours)):
         r = buffer_difference(buf[mask], ref[mask], tol)

@@ -71,6 +71,15 @@ _FIELD_OF_KEY = {"rows": "rows", "range": "depth_range", "reversed-z": "reversed
                  "inverted": "inverted", "channel": "channel"}
 
 
+def _token_value(key, value) -> str:
+    """A field's value as a --convention token writes it."""
+    if key == "channel":
+        return CHANNEL_NAMES[value]
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return str(value)
+
+
 def parse_convention(items) -> tuple[Convention, frozenset]:
     """``--convention`` tokens (repeatable, or comma-separated) -> (Convention, fields given).
 
@@ -101,11 +110,15 @@ def parse_convention(items) -> tuple[Convention, frozenset]:
                                      f"got '{value}'")
             name = _FIELD_OF_KEY[key]
             if key in ("reversed-z", "inverted"):
-                values[name] = norm == "true"
+                value = norm == "true"
             elif key == "channel":
-                values[name] = int(norm) if norm.isdigit() else CHANNEL_NAMES.index(norm)
+                value = int(norm) if norm.isdigit() else CHANNEL_NAMES.index(norm)
             else:
-                values[name] = norm
+                value = norm
+            if name in values and values[name] != value:
+                raise ParameterError(f"contradictory conventions: {key} is given as both "
+                                     f"'{_token_value(key, values[name])}' and '{_token_value(key, value)}'")
+            values[name] = value
             given.add(name)
     return Convention(**values), frozenset(given)
 

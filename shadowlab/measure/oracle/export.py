@@ -13,7 +13,7 @@ from ...vocab.constants import CUBE_FACE_NAMES, LIGHT_TYPE_CODES, POINT, __versi
 from ...vocab.errors import ParameterError
 from ...vocab.params import TECHNIQUE_PARAMS, check_params, technique_names
 from ...vocab.patterns import PIXEL_HASH_GLSL, grid_taps, pixel_hash_vectors, poisson_disk, vogel_disk
-from ...core.files import atomic_write_bytes, prepare_out_dir, save_json
+from ...core.files import OutputSet, json_bytes
 from ...core.scene import describe_camera, describe_light
 
 EXPORT_FORMAT = "shadowlab-oracle-export"
@@ -189,17 +189,16 @@ def export_description(scene, technique: str | None = None, overrides: dict | No
 
 
 def export_scene(scene, out_dir, technique: str | None = None, overrides: dict | None = None) -> list:
-    """Write scene.glb, scene.obj and cameras.json into ``out_dir``; returns the paths."""
+    """Write scene.glb, scene.obj and cameras.json into ``out_dir`` as one set
+    (shadowlab.core.files; everything is computed first); returns the paths."""
+    scene.require_triangles("export")
     if technique is not None:
         check_params(technique, dict(overrides or {}))
     elif overrides:
         raise ParameterError("--set needs --technique (which technique the parameters are for)")
-    out = prepare_out_dir(out_dir)
-    written = []
-    atomic_write_bytes(out / GLB_NAME, glb_bytes(scene))
-    written.append(out / GLB_NAME)
-    atomic_write_bytes(out / OBJ_NAME, obj_text(scene).encode())
-    written.append(out / OBJ_NAME)
-    save_json(out / CAMERAS_NAME, export_description(scene, technique, overrides))
-    written.append(out / CAMERAS_NAME)
-    return written
+    files = {GLB_NAME: glb_bytes(scene), OBJ_NAME: obj_text(scene).encode(),
+             CAMERAS_NAME: json_bytes(export_description(scene, technique, overrides))}
+    with OutputSet(out_dir, "export", names=tuple(files)) as out:
+        for name, data in files.items():
+            out.write_bytes(name, data)
+    return out.paths

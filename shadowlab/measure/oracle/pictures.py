@@ -6,8 +6,7 @@ import math
 
 import numpy as np
 
-from ...vocab.errors import OutputError
-from ...core.files import prepare_out_dir, save_json, save_png
+from ...core.files import OutputSet
 from .verdict import CheckResult, percent
 
 CHECK_JSON_NAME, CHECK_PNG_NAME = "check.json", "check.png"
@@ -75,11 +74,10 @@ def check_image(check: CheckResult) -> np.ndarray:
 
 
 def write_check(out_dir, check: CheckResult) -> list:
-    """Write check.json and check.png into ``out_dir``; returns the paths."""
-    out = prepare_out_dir(out_dir)
-    save_json(out / CHECK_JSON_NAME, check.report)
-    try:
-        save_png(out / CHECK_PNG_NAME, check_image(check))
-    except OSError as exc:  # pragma: no cover - disk errors
-        raise OutputError(f"cannot write {out / CHECK_PNG_NAME}: {exc}") from None
-    return [out / CHECK_JSON_NAME, out / CHECK_PNG_NAME]
+    """Write check.json and check.png into ``out_dir`` as one set (shadowlab.core.files);
+    returns the paths."""
+    picture = check_image(check)
+    with OutputSet(out_dir, "check", names=(CHECK_JSON_NAME, CHECK_PNG_NAME)) as out:
+        out.save_json(CHECK_JSON_NAME, check.report)
+        out.save_png(CHECK_PNG_NAME, picture)
+    return out.paths

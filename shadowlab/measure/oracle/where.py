@@ -41,7 +41,8 @@ def regions(kind: str, gb=None, sm=None, ours=None, scene=None) -> dict:
         tid = sm.triangle_id
         covered = tid >= 0
         mesh_of_triangle = scene.triangle_mesh_id()
-        labels = np.where(covered, mesh_of_triangle[np.maximum(tid, 0)], -1)
+        labels = np.full(tid.shape, -1) if len(mesh_of_triangle) == 0 else \
+            np.where(covered, mesh_of_triangle[np.maximum(tid, 0)], -1)
         out["background"] = ~covered
         out["edge_band"] = _band(label_edges(labels) | depth_jumps(sm.linear_depth, DEPTH_JUMP_REL),
                                  EDGE_BAND_PX) & covered

@@ -26,8 +26,8 @@ seconds, medians):
   warm cache, peak memory (``ru_maxrss`` of dedicated subprocesses: tracemalloc does
   not see Numba or GL allocations) and scaling sweeps (triangle count, resolution).
 
-Output: ``results.json``, ``results.md`` and ``scaling.png`` in the chosen folder (each
-written atomically), and a short summary on stdout.
+Output: ``results.json``, ``results.md`` and ``scaling.png`` in the chosen folder (written
+as one set, shadowlab.core.files), and a short summary on stdout.
 
 Modules: :mod:`.scenes` (the scenes, sphere grids, the models folder), :mod:`.timing`
 (gate, interleaved rounds, sweeps), :mod:`.workers` (subprocesses: timing, memory, first
@@ -42,7 +42,7 @@ import sys
 import time
 from pathlib import Path
 
-from ...core.files import prepare_out_dir
+from ...core.guards import check_out_path
 from ...vocab.errors import ShadowlabError
 from ..gl import require_moderngl
 from .report import RESULTS_JSON, machine_info, write_outputs
@@ -70,7 +70,7 @@ def run(out_dir, quick: bool = False, scenes=SCENE_NAMES, threads=THREAD_COUNTS,
     models_dir = resolve_models_dir(models)
     check_models(scenes, models_dir)
     models_arg = str(models_dir) if models_dir else None
-    out = prepare_out_dir(out_dir)
+    out = check_out_path(out_dir)  # created when the results are written
     repeats = repeats if repeats is not None else (QUICK_REPEATS if quick else REPEATS)
     results = {"date": time.strftime("%Y-%m-%d %H:%M"), "quick": quick, "repeats": repeats, "warmup": warmup,
                "threads": list(threads), "machine": machine_info(), "runs": {}}
@@ -112,7 +112,14 @@ def write_report(out_dir) -> dict:
         results = json.loads((out / RESULTS_JSON).read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise ShadowlabError(f"cannot read {out / RESULTS_JSON}: {exc}") from None
-    write_outputs(out, results)
+    if not isinstance(results, dict):
+        raise ShadowlabError(f"{out / RESULTS_JSON}: not a shadowlab bench results.json (not an object)")
+    try:
+        write_outputs(out, results)
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+        # A malformed file fails while the report is computed, before anything is written.
+        raise ShadowlabError(f"{out / RESULTS_JSON}: not a shadowlab bench results.json "
+                             f"({type(exc).__name__}: {exc})") from None
     return results
 
 

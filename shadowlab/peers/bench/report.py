@@ -1,5 +1,5 @@
 """The benchmark's report: summary (medians, ratios, throughput, targets), results.md,
-scaling.png and the stdout summary; every file written atomically (shadowlab.core.files)."""
+scaling.png and the stdout summary; the files written as one set (shadowlab.core.files)."""
 from __future__ import annotations
 
 import io
@@ -10,7 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ...core.files import atomic_write_bytes, save_json
+from ...core.files import OutputSet
+from .reference import reference_markdown, reference_summary_lines
 from .scenes import scene_order
 from .timing import GATE_DEPTH_TOL, MEGA, TECHNIQUE_CASES, median
 
@@ -88,6 +89,8 @@ def summarize(results: dict) -> dict:
             summary["targets"].append({"scene": name, "item": item, "threads": threads, "ratio": r["ratio"],
                                        "target": bound, "met": r["ratio"] <= bound,
                                        "factor_to_target": r["ratio"] / bound})
+    if results.get("reference"):
+        summary["reference_lines"] = reference_summary_lines(results["reference"])
     fc = results.get("first_call")
     if fc:
         summary["first_render_warm_s"] = fc["warm"]["first_render_s"]
@@ -147,11 +150,7 @@ def markdown(results: dict, summary: dict) -> str:
                   f"{'met' if summary.get('first_render_target_met') else 'missed'}.", ""]
     ref = results.get("reference")
     if ref:
-        lines += ["## Reference ray tracing", "", f"Small scene, {ref['width']}x{ref['height']}.", ""]
-        lines += md_table(["samples", "rays", "trace s", "Mrays/s"],
-                          [[k.split("_")[1], f"{int(ref[k]['rays']):,}", f"{ref[k]['trace_seconds']:.2f}",
-                            f"{ref[k]['rays_per_second'] / MEGA:.2f}"] for k in ("samples_1", "samples_4")])
-        lines.append("")
+        lines += reference_markdown(ref)
     mem = results.get("memory")
     if mem:
         lines += ["## Peak memory", "", "shadowlab alone (subprocess per scene: light, G-buffer, hard, bias, PCF, "
@@ -279,16 +278,20 @@ def plot_scaling(sweep: dict) -> bytes:
     return buf.getvalue()
 
 
-def write_outputs(out: Path, results: dict) -> dict:
+def write_outputs(out, results: dict) -> dict:
     """Summarize ``results`` into it and write results.json, results.md and (with a sweep)
-    scaling.png into ``out``, each atomically; print the summary. Returns the summary."""
+    scaling.png into ``out`` as one set (shadowlab.core.files); print the summary. Returns
+    the summary."""
     summary = summarize(results)
     results["summary"] = summary
-    save_json(out / RESULTS_JSON, results)
-    atomic_write_bytes(out / RESULTS_MD, (markdown(results, summary) + "\n").encode())
-    if results.get("sweep"):
-        atomic_write_bytes(out / SCALING_PNG, plot_scaling(results["sweep"]))
-    print_summary(summary, out)
+    md = (markdown(results, summary) + "\n").encode()
+    png = plot_scaling(results["sweep"]) if results.get("sweep") else None
+    with OutputSet(out, "bench") as files:
+        files.save_json(RESULTS_JSON, results)
+        files.write_bytes(RESULTS_MD, md)
+        if png is not None:
+            files.write_bytes(SCALING_PNG, png)
+    print_summary(summary, files.out)
     return summary
 
 
@@ -310,3 +313,5 @@ def print_summary(summary: dict, out_dir: Path) -> None:
     if "first_render_warm_s" in summary:
         print(f"  first render, warm cache: {summary['first_render_warm_s']:.2f} s "
               f"(target < {FIRST_RENDER_TARGET_S} s)")
+    for line in summary.get("reference_lines", []):
+        print(line)
