@@ -19,6 +19,7 @@ from .core.scene import Camera, Light, Mesh, Scene, build_mesh, load_scene, scen
 from .core.shading import shade
 from .core.techniques import visibility
 from .measure.reference import reference_visibility
+from .sweep import sweep, tune
 from .vocab.constants import __version__
 from .vocab.errors import MeshError, OutputError, ParameterError, ResourceError, SceneError, ShadowlabError
 from .vocab.params import TECHNIQUE_PARAMS, ShadowlabWarning, technique_names
@@ -27,4 +28,5 @@ from .warmup import warmup
 __all__ = ["Camera", "Light", "Mesh", "Scene", "GBuffer", "ShadowMap", "load_scene", "scene_from_dict", "build_mesh",
            "render_shadow_map", "render_gbuffer", "interpolate", "rasterize", "visibility", "shade",
            "reference_visibility", "warmup", "technique_names", "TECHNIQUE_PARAMS", "ShadowlabError", "SceneError",
-           "MeshError", "ParameterError", "ResourceError", "OutputError", "ShadowlabWarning", "__version__"]
+           "MeshError", "ParameterError", "ResourceError", "OutputError", "ShadowlabWarning", "__version__",
+           "sweep", "tune"]
