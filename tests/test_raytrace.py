@@ -182,6 +182,61 @@ def test_chunking_and_threads_do_not_change_results():
     np.testing.assert_array_equal(ta, tb)
 
 
+def _staged(o, d, tmax):
+    """occluded()'s float32 staging of rays: unit directions, strict tmax as inclusive tfar."""
+    length = np.linalg.norm(d, axis=1)
+    tf = np.nextafter((tmax * length).astype(np.float32), np.float32(0.0))
+    return o.astype(np.float32), (d / length[:, None]).astype(np.float32), tf
+
+
+def test_occluded_rays_match_occluded_on_staged_rays():
+    tris = _test_meshes()["icosphere"]
+    rng = np.random.default_rng(8)
+    n = 30_000
+    o = rng.uniform(-3, 3, size=(n, 3))
+    d = rng.normal(size=(n, 3)) * rng.uniform(0.1, 5.0, size=(n, 1))
+    tmax = np.where(rng.random(n) < 0.2, np.inf, rng.uniform(0.05, 3.0, n))
+    caster = RayCaster(tris, threads=2, chunk=4_000)
+    want = caster.occluded(o, d, tmax)
+    o32, d32, tf = _staged(o, d, tmax)
+    np.testing.assert_array_equal(caster.occluded_rays(o32, d32, tf), want)
+    np.testing.assert_array_equal(caster.occluded_rays(o32, d32, tf, threaded=True), want)
+    assert want.any() and not want.all()
+    # tfar is inclusive (occluded's strict bound is one ulp below) and negative tfar reports occluded.
+    tri = np.array([[[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 1.0, 0.0]]])
+    c = RayCaster(tri)
+    o1 = np.tile(np.float32([0, 0, 1]), (3, 1))
+    d1 = np.tile(np.float32([0, 0, -1]), (3, 1))
+    got = c.occluded_rays(o1, d1, np.float32([1.0, np.nextafter(np.float32(1), np.float32(0)), -1.0]))
+    np.testing.assert_array_equal(got, [True, False, True])
+    assert RayCaster(np.zeros((0, 3, 3))).occluded_rays(o1, d1, np.ones(3, np.float32)).tolist() == [False] * 3
+    assert c.occluded_rays(o1[:0], d1[:0], np.ones(0, np.float32)).shape == (0,)
+
+
+@pytest.mark.parametrize("origins,directions,tfar,match", [
+    (np.zeros((4, 3)), np.ones((4, 3), np.float32), np.ones(4, np.float32), "origins must be C-contiguous float32"),
+    (np.zeros((4, 3), np.float32), np.ones((3, 3), np.float32), np.ones(4, np.float32), "directions"),
+    (np.zeros((4, 3), np.float32), np.ones((4, 3), np.float32), np.ones(5, np.float32), "tfar"),
+    (np.zeros((4, 3), np.float32), np.ones((4, 6), np.float32)[:, ::2], np.ones(4, np.float32), "C-contiguous"),
+    (np.zeros(4, np.float32), np.ones((4, 3), np.float32), np.ones(4, np.float32), r"\(N, 3\)"),
+])
+def test_occluded_rays_validation(origins, directions, tfar, match):
+    c = RayCaster(_test_meshes()["box"])
+    with pytest.raises(ValueError, match=match):
+        c.occluded_rays(origins, directions, tfar)
+
+
+def test_small_batches_use_every_thread():
+    """Below the chunk size the rays are still split over the threads (same results)."""
+    seen = []
+    c = RayCaster(_test_meshes()["box"], threads=2, chunk=1 << 20)
+    c._parallel(lambda lo, hi: seen.append((lo, hi)), 20_000)
+    assert sorted(seen) == [(0, 10_000), (10_000, 20_000)]
+    seen.clear()
+    c._parallel(lambda lo, hi: seen.append((lo, hi)), 3_000)       # below _MIN_RAYS_PER_THREAD
+    assert seen == [(0, 3_000)]
+
+
 def test_empty_scene():
     c = RayCaster(np.zeros((0, 3, 3)))
     assert not c.occluded([[0.0, 0, 0]], [[1.0, 0, 0]], [np.inf]).any()

@@ -43,6 +43,14 @@ Directions are normalised (in float64) before rounding to float32 and ``t``
 is rescaled accordingly, so Embree always sees unit directions and ``tfar``
 is a world distance.
 
+Prepared float32 rays
+---------------------
+:meth:`RayCaster.occluded_rays` traces rays already in Embree's form -- float32
+origins, unit directions and an inclusive ``tfar`` -- as they are, on the calling
+thread, with no float64 staging: callers that generate rays in a kernel
+(``shadowlab.measure.raygen``) and run several such calls in their own threads pay
+nothing but Embree.
+
 Interval conventions
 --------------------
 ``occluded`` reports a hit with ``0 <= t < tmax``.  The upper bound is made
@@ -175,8 +183,8 @@ class RayCaster:
         ``threads`` of them are in flight, so staging memory is bounded by
         ~``chunk`` rays.  Each ``fn`` call writes a disjoint output slice.
         """
-        step = max(_MIN_RAYS_PER_THREAD, -(-self.chunk // self.threads))
-        step = min(step, self.chunk)
+        step = -(-min(self.chunk * self.threads, n) // self.threads)  # all threads busy when n < chunk
+        step = min(max(_MIN_RAYS_PER_THREAD, step), self.chunk)
         ranges = [(lo, min(n, lo + step)) for lo in range(0, n, step)]
         if self.threads == 1 or len(ranges) == 1:
             for lo, hi in ranges:
@@ -229,6 +237,45 @@ class RayCaster:
             out[lo:hi] = (np.asarray(geom) != -1) & active[lo:hi]
 
         self._parallel(work, n)
+        return out
+
+    def occluded_rays(self, origins: np.ndarray, directions: np.ndarray, tfar: np.ndarray, *,
+                      threaded: bool = False) -> np.ndarray:
+        """Any-hit query on prepared float32 rays: a triangle at ``0 <= t <= tfar``?
+
+        Parameters
+        ----------
+        origins, directions : np.ndarray float32, shape (N, 3), C-contiguous
+            Ray origins and *unit* directions, passed to Embree as they are.
+        tfar : np.ndarray float32, shape (N,), C-contiguous
+            Inclusive ray extent (world units); a negative value gives True (Embree's
+            "already occluded"). :meth:`occluded`'s strict ``t < tmax`` is
+            ``tfar = nextafter(float32(tmax * |d|), 0)``.
+        threaded : bool
+            Split the rays over the caster's threads (else: the calling thread only,
+            for callers that run their own threads; embreex releases the GIL).
+
+        Returns
+        -------
+        np.ndarray of bool, shape (N,)
+        """
+        n = origins.shape[0] if origins.ndim == 2 else -1
+        for name, a, shape in (("origins", origins, (n, 3)), ("directions", directions, (n, 3)), ("tfar", tfar, (n,))):
+            if a.dtype != np.float32 or a.shape != shape or not a.flags.c_contiguous:
+                raise ParameterError(f"{name} must be C-contiguous float32 {shape if n >= 0 else '(N, 3)'}, "
+                                     f"got {a.dtype} {a.shape}")
+        out = np.zeros(n, dtype=bool)
+        if n == 0 or self._scene is None:
+            return out
+
+        def work(lo: int, hi: int) -> None:
+            geom = self._scene.run(origins[lo:hi], directions[lo:hi], dists=tfar[lo:hi], query="OCCLUDED")
+            np.not_equal(geom, -1, out=out[lo:hi])
+
+        if threaded:
+            self._parallel(work, n)
+        else:
+            work(0, n)
         return out
 
     def first_hit(self, origins, directions, tmax=None) -> Tuple[np.ndarray, np.ndarray]:

@@ -48,6 +48,17 @@ Jitter is a counter-based hash of ``(seed, flat pixel index y*W + x, sample
 index, dimension)`` -- no sequential RNG stream -- so the result is
 bit-identical for any chunk size or thread count.
 
+Implementation
+--------------
+:mod:`shadowlab.measure.lightsamples` holds the one implementation of the samples and
+:mod:`shadowlab.measure.raygen` the rays (Numba kernels writing float32 rays straight
+into preallocated buffers, and reducing Embree's verdicts to pixels).
+:func:`reference_visibility` runs blocks of pixels on the ray caster's threads, each
+block generated, traced by Embree and reduced to per-pixel visibility on the same
+thread (both Numba and Embree release the GIL), so the rays in flight -- the memory --
+are bounded by ``chunk_rays`` whatever the number of pixels and samples.
+:func:`trace_light_samples` yields per-sample data from the same kernels.
+
 A light sample behind the surface, ``dot(geometric_normal, s - p) <= 0``
 (for a directional light ``dot(geometric_normal, d) <= 0``), counts as
 occluded.  The geometric normal is the G-buffer's, i.e. oriented towards the
@@ -57,13 +68,19 @@ camera, so a surface lit only from its far side is shadowed (opaque surfaces).
 from __future__ import annotations
 
 import math
+import os
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from typing import Iterator, NamedTuple, Optional
 
 import numpy as np
 
 from ..vocab.constants import LIGHT_TYPES
 from ..vocab.errors import ParameterError
+from .lightsamples import grid_shape, hash_uniforms, light_targets, make_sampling, make_surface
+from .raygen import (BYTES_PER_PIXEL, BYTES_PER_RAY, STATUS_FREE, STATUS_TRACED, allocate_rays, block_visibility,
+                     covered_pixels, generate_rays)
 from .raytrace import RayCaster
 
 __all__ = ["RAY_OFFSET_REL", "REFERENCE_CHUNK_RAYS", "reference_visibility", "stratified_grid_shape",
@@ -78,29 +95,13 @@ __all__ = ["RAY_OFFSET_REL", "REFERENCE_CHUNK_RAYS", "reference_visibility", "st
 #: a 1 m scene.  Contact shadows thinner than this offset are lost.
 RAY_OFFSET_REL: float = 1e-4
 
-#: Shadow rays generated per chunk (pixels x samples).  Generation works in
-#: float64 with several (rays, 3) temporaries, ~300 bytes/ray at peak, so
-#: 2**18 rays keep the working set near 80 MB.  Does not affect the result.
-REFERENCE_CHUNK_RAYS: int = 1 << 18
+#: Shadow rays in flight at once (pixels x samples, all worker threads together): the
+#: float32 ray buffers take ``raygen.BYTES_PER_RAY`` (33) bytes per ray (plus 16 per pixel
+#: of a block), so 2**20 rays keep them near 35 MB.  Does not affect the result.
+REFERENCE_CHUNK_RAYS: int = 1 << 20
 
-#: Hash dimensions (the 4th counter of the jitter hash).
-_DIM_U, _DIM_V = 0, 1
-
-# splitmix64 constants (Steele, Lea & Flood 2014).
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
-_MIX2 = np.uint64(0x94D049BB133111EB)
-_U64_TO_UNIT = 2.0 ** -53  # top 53 bits -> [0, 1)
-
-
-# --------------------------------------------------------------------- hashing
-def _mix64(x: np.ndarray) -> np.ndarray:
-    """splitmix64 finaliser on a uint64 array (wrap-around arithmetic)."""
-    x = x ^ (x >> np.uint64(30))
-    x = x * _MIX1
-    x = x ^ (x >> np.uint64(27))
-    x = x * _MIX2
-    return x ^ (x >> np.uint64(31))
+#: Smallest block of rays a worker thread takes (amortises the per-block call overhead).
+_MIN_BLOCK_RAYS: int = 1 << 15
 
 
 def sample_uniforms(seed: int, pixel: np.ndarray, sample: np.ndarray, dim: int) -> np.ndarray:
@@ -108,15 +109,9 @@ def sample_uniforms(seed: int, pixel: np.ndarray, sample: np.ndarray, dim: int) 
 
     A pure function of ``(seed, pixel, sample, dim)`` (broadcast together):
     the same counters always give the same number, whatever the evaluation
-    order, chunking or threading.
+    order, chunking or threading (splitmix64 rounds over the four counters).
     """
-    with np.errstate(over="ignore"):
-        h = np.full(1, int(seed) % (1 << 64), dtype=np.uint64)
-        h = _mix64(h + _GOLDEN)
-        h = _mix64(h ^ (np.asarray(pixel, dtype=np.uint64) + _GOLDEN))
-        h = _mix64(h ^ (np.asarray(sample, dtype=np.uint64) + _GOLDEN))
-        h = _mix64(h ^ (np.uint64(dim) + _GOLDEN))
-    return (h >> np.uint64(11)).astype(np.float64) * _U64_TO_UNIT
+    return hash_uniforms(seed, pixel, sample, dim)
 
 
 def stratified_grid_shape(n: int) -> tuple[int, int]:
@@ -124,47 +119,7 @@ def stratified_grid_shape(n: int) -> tuple[int, int]:
 
     rows = largest divisor of n that is <= sqrt(n), cols = n // rows.
     """
-    if n < 1:
-        raise ParameterError(f"samples must be >= 1, got {n}")
-    rows = math.isqrt(n)
-    while n % rows:
-        rows -= 1
-    return rows, n // rows
-
-
-def _stratified_square(seed: int, pixel: np.ndarray, n: int):
-    """Jittered-grid points (su, sv) in [0,1)^2, shape (P, n) each."""
-    rows, cols = stratified_grid_shape(n)
-    k = np.arange(n, dtype=np.uint64)[None, :]
-    pix = pixel.astype(np.uint64)[:, None]
-    ju = sample_uniforms(seed, pix, k, _DIM_U)
-    jv = sample_uniforms(seed, pix, k, _DIM_V)
-    kk = np.arange(n)[None, :]
-    su = ((kk % cols) + ju) / cols
-    sv = ((kk // cols) + jv) / rows
-    return su, sv
-
-
-def _concentric_disk(su: np.ndarray, sv: np.ndarray):
-    """Shirley-Chiu map of [0,1)^2 onto the unit disk (area preserving)."""
-    a = 2.0 * su - 1.0
-    b = 2.0 * sv - 1.0
-    use_a = np.abs(a) > np.abs(b)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        r = np.where(use_a, a, b)
-        phi = np.where(use_a, (np.pi / 4) * (b / a), (np.pi / 2) - (np.pi / 4) * (a / b))
-    phi = np.where((a == 0) & (b == 0), 0.0, phi)
-    return r * np.cos(phi), r * np.sin(phi)
-
-
-def _orthonormal_basis(w: np.ndarray):
-    """Two unit vectors completing unit ``w`` (P,3) (Duff et al. 2017)."""
-    sign = np.where(w[:, 2] >= 0.0, 1.0, -1.0)
-    a = -1.0 / (sign + w[:, 2])
-    b = w[:, 0] * w[:, 1] * a
-    t1 = np.stack([1.0 + sign * w[:, 0] ** 2 * a, sign * b, -sign * w[:, 0]], axis=1)
-    t2 = np.stack([b, sign + w[:, 1] ** 2 * a, -w[:, 1]], axis=1)
-    return t1, t2
+    return grid_shape(n)
 
 
 # ---------------------------------------------------------------- validation
@@ -209,31 +164,10 @@ def light_samples(lp: dict, pts: np.ndarray, pix: np.ndarray, n: int, seed: int,
     Returns ``(targets (P, n, 3), is_direction)``: points on the light, or, for
     a directional light, unit directions towards it (``is_direction`` True).
     """
-    P = pts.shape[0]
-    if lp["type"] == "directional":
-        if not soft:
-            return np.broadcast_to(-lp["forward"], (P, 1, 3)), True
-        su, sv = _stratified_square(seed, pix, n)
-        u = (2.0 * su - 1.0) * lp["half_tan"]
-        v = (2.0 * sv - 1.0) * lp["half_tan"]
-        d = (-lp["forward"] + u[..., None] * lp["right"] + v[..., None] * lp["up"])
-        return d / np.linalg.norm(d, axis=-1, keepdims=True), True
-    c = lp["position"]
-    if not soft:
-        return np.broadcast_to(c, (P, 1, 3)), False
-    su, sv = _stratified_square(seed, pix, n)
-    half = 0.5 * lp["size"]
-    if lp["type"] == "spot":
-        u = (2.0 * su - 1.0) * half
-        v = (2.0 * sv - 1.0) * half
-        return c + u[..., None] * lp["right"] + v[..., None] * lp["up"], False
-    # point: disk perpendicular to (centre - p)
-    w = c - pts
-    wl = np.linalg.norm(w, axis=1, keepdims=True)
-    w = np.where(wl > 0.0, w / np.where(wl > 0.0, wl, 1.0), np.array([0.0, 0.0, 1.0]))
-    t1, t2 = _orthonormal_basis(w)
-    x, y = _concentric_disk(su, sv)
-    return c + half * (x[..., None] * t1[:, None, :] + y[..., None] * t2[:, None, :]), False
+    pts = np.ascontiguousarray(pts, dtype=np.float64)
+    pix = np.ascontiguousarray(pix, dtype=np.int64)
+    surf = make_surface(pts, pts, np.arange(pix.size, dtype=np.int64), pix)
+    return light_targets(make_sampling(lp, n, soft, seed), surf, 0, pix.size), lp["type"] == "directional"
 
 
 class SampleChunk(NamedTuple):
@@ -257,45 +191,151 @@ class SampleChunk(NamedTuple):
 def trace_light_samples(caster: RayCaster, lp: dict, points: np.ndarray, normals: np.ndarray, pixels: np.ndarray,
                         n: int, seed: int, soft: bool, offset: float, chunk_rays: int, progress: bool = False,
                         stats: Optional[dict] = None) -> Iterator[SampleChunk]:
-    """The shadow-ray loop of every reference: yields a :class:`SampleChunk` per chunk of
+    """The shadow-ray loop with per-sample data: yields a :class:`SampleChunk` per chunk of
     about ``chunk_rays`` rays (points (P, 3) and geometric normals (P, 3) float64 world space).
 
     Ray origins are the points moved by ``offset`` world units along the normal; a sample
-    behind the surface (n . to_light <= 0) is not traced and counts as not visible.
-    ``stats``, if given, accumulates ``rays`` and ``trace_seconds``.
+    behind the surface (n . to_light <= 0) is not traced and counts as not visible. The
+    rays are those of :func:`reference_visibility` (same kernels), so the visibility
+    agrees with it bit for bit. ``stats``, if given, accumulates ``rays`` and
+    ``trace_seconds``.
     """
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    pixels = np.ascontiguousarray(pixels, dtype=np.int64)
+    surf = make_surface(points, np.ascontiguousarray(normals, dtype=np.float64),
+                        np.arange(pixels.size, dtype=np.int64), pixels)
+    L = make_sampling(lp, n, soft, seed)
+    is_dir = lp["type"] == "directional"
     per_chunk = max(1, chunk_rays // n)
+    rays = allocate_rays(min(per_chunk, max(1, pixels.size)), n)
     starts = range(0, pixels.size, per_chunk)
     if progress:
         from tqdm.auto import tqdm
         starts = tqdm(starts, total=len(starts), desc="reference rays", unit="chunk")
     for lo in starts:
         hi = min(pixels.size, lo + per_chunk)
-        p, nn, pix = points[lo:hi], normals[lo:hi], pixels[lo:hi]
-        targets, is_dir = light_samples(lp, p, pix, n, seed, soft)
-        # Behind-surface test uses the un-offset point p.
-        to_light = targets if is_dir else targets - p[:, None, :]
-        front = np.einsum("pk,psk->ps", nn, to_light) > 0.0           # (P, n)
-        origins = np.broadcast_to((p + offset * nn)[:, None, :], targets.shape)
-        if is_dir:
-            dirs = np.broadcast_to(targets, origins.shape)
-            tmax = np.inf
-        else:
-            dirs = targets - origins
-            tmax = 1.0                                                # ends at the sample
-        sel = front.ravel()
-        o_sel = origins.reshape(-1, 3)[sel]
-        d_sel = dirs.reshape(-1, 3)[sel]
-        ok = np.linalg.norm(d_sel, axis=1) > 0.0   # sample at the origin: unblocked
+        p, pix = points[lo:hi], pixels[lo:hi]
+        targets = light_targets(L, surf, lo, hi)
+        to_light = targets if is_dir else targets - p[:, None, :]   # from the un-offset point
+        status = np.empty((hi - lo, n), dtype=np.int8)
+        r = generate_rays(L, surf, lo, hi, offset, rays, status)
         t0 = time.perf_counter()
-        blocked = np.zeros(d_sel.shape[0], dtype=bool)
-        blocked[ok] = caster.occluded(o_sel[ok], d_sel[ok], tmax)
+        blocked = caster.occluded_rays(rays.origins[:r], rays.directions[:r], rays.tfar[:r], threaded=True)
         if stats is not None:
             stats["trace_seconds"] = stats.get("trace_seconds", 0.0) + time.perf_counter() - t0
-            stats["rays"] = stats.get("rays", 0) + int(ok.sum())
-        visible = np.zeros(sel.size, dtype=bool)
-        visible[sel] = ~blocked
-        yield SampleChunk(lo, hi, pix, targets, is_dir, to_light, visible.reshape(-1, n))
+            stats["rays"] = stats.get("rays", 0) + r
+        visible = status == STATUS_FREE                   # a sample at the origin is unblocked
+        visible[status == STATUS_TRACED] = ~blocked       # rays are packed in (pixel, sample) order
+        yield SampleChunk(lo, hi, pix, targets, is_dir, to_light, visible)
+
+
+_POOL: Optional[ThreadPoolExecutor] = None
+_POOL_LOCK = threading.Lock()
+
+
+def _pool(workers: int) -> ThreadPoolExecutor:
+    """A process-wide pool of at least ``workers`` threads, started once (a thread start per
+    call costs as much as a hard reference's setup)."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None or _POOL._max_workers < workers:
+            if _POOL is not None:
+                _POOL.shutdown(wait=False)
+            _POOL = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="shadowlab-reference")
+        return _POOL
+
+
+def _forget_pool() -> None:  # a forked child has none of the parent's threads
+    global _POOL
+    _POOL = None
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pool)
+
+
+def _trace_blocks(caster: RayCaster, L, points: np.ndarray, normals: np.ndarray, mask: np.ndarray, offset: float,
+                  chunk_rays: int, vis: np.ndarray, progress: bool) -> tuple[int, float, int, int]:
+    """Visibility of every pixel into ``vis`` (flat float32), block by block.
+
+    points, normals: (H*W, 3) G-buffer channels, mask: (H*W,) coverage. Each of the
+    caster's threads takes the next block -- a range of pixels holding a *guided* share,
+    1 / (2 * threads), of the covered pixels left, between _MIN_BLOCK_RAYS rays and the
+    memory bound, so early blocks are large and the last ones small and the threads
+    finish together -- generates its rays into its own float32 buffers, traces them
+    (Embree, GIL released) and writes the range of ``vis`` (1 off the mask); at most
+    ``chunk_rays`` rays are in flight over all threads. Returns (rays traced, seconds
+    inside Embree summed over threads, threads used, bytes of ray buffers).
+    """
+    n = L.n
+    workers = max(1, caster.threads)
+    cap = max(1, chunk_rays // (workers * n))     # covered pixels per block: the memory bound
+    smallest = min(cap, -(-_MIN_BLOCK_RAYS // n))
+    total = int(np.count_nonzero(mask))
+    workers = max(1, min(workers, -(-total // smallest)))
+    per_block = min(cap, max(1, total), max(smallest, -(-total // (2 * workers))))   # the first block is the largest
+    lock = threading.Lock()
+    failed = threading.Event()          # one worker's error stops the others
+    state = {"pixel": 0, "done": 0}     # next pixel to scan, covered pixels handed out
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=total, desc="reference rays", unit="px")
+
+    def next_block(index: np.ndarray):
+        """(lo, hi, covered count) of the next block, its covered pixels in index; None at the end."""
+        with lock:
+            lo, done = state["pixel"], state["done"]
+            if lo >= mask.size or failed.is_set():
+                return None
+            size = min(per_block, max(smallest, -(-(total - done) // (2 * workers))))
+            m, hi = covered_pixels(mask, lo, size, index)
+            if done + m == total:
+                hi = mask.size                  # the last block also fills the uncovered tail
+            state["pixel"], state["done"] = hi, done + m
+            return lo, hi, m
+
+    def worker() -> tuple[int, float]:
+        rays = allocate_rays(per_block, n)
+        index = np.empty(per_block, dtype=np.int64)
+        traced, seconds = 0, 0.0
+        while True:
+            block = next_block(index)
+            if block is None:
+                break
+            lo, hi, m = block
+            try:
+                vis[lo:hi] = 1.0
+                surf = make_surface(points, normals, index[:m], index[:m])
+                r = generate_rays(L, surf, 0, m, offset, rays)
+                t0 = time.perf_counter()
+                blocked = caster.occluded_rays(rays.origins[:r], rays.directions[:r], rays.tfar[:r])
+                seconds += time.perf_counter() - t0
+                block_visibility(blocked, rays, n, surf, 0, m, vis)
+            except BaseException:
+                failed.set()
+                raise
+            traced += r
+            if bar is not None:
+                with lock:
+                    bar.update(m)
+        return traced, seconds
+
+    try:
+        if workers == 1:
+            results = [worker()]
+        else:  # the calling thread is one of the workers
+            futures = [_pool(workers - 1).submit(worker) for _ in range(workers - 1)]
+            try:
+                results = [worker()]
+            finally:
+                results_others = [f.result() for f in futures]
+            results += results_others
+    finally:
+        if bar is not None:
+            bar.close()
+    buffer_bytes = workers * per_block * (n * BYTES_PER_RAY + BYTES_PER_PIXEL)
+    return sum(r for r, _ in results), sum(t for _, t in results), workers, buffer_bytes
 
 
 def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: bool = False,
@@ -323,12 +363,18 @@ def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: b
     stats : dict, optional
         If given, filled with ``rays`` (shadow rays traced), ``seconds``
         (wall time of the call, incl. BVH build), ``build_seconds``,
-        ``trace_seconds`` and ``rays_per_second`` (rays / trace_seconds).
+        ``embree_seconds`` (time inside Embree summed over the ``threads``
+        worker threads), ``trace_seconds`` (= embree_seconds / threads, the
+        wall-clock share of tracing), ``rays_per_second`` (rays /
+        trace_seconds: inside Embree), ``wall_rays_per_second`` (rays /
+        seconds: end to end) and ``buffer_bytes`` (the ray buffers).
     caster : RayCaster, optional
         Reuse a prebuilt caster for ``scene.triangles()`` (skips BVH build).
     chunk_rays : int, optional
-        Rays generated and traced per chunk (memory bound); default
-        :data:`REFERENCE_CHUNK_RAYS`.  Does not affect the result.
+        Rays in flight at once over all threads (the memory bound: each of
+        the caster's threads owns buffers for ``chunk_rays / threads`` rays,
+        at least one pixel's samples); default :data:`REFERENCE_CHUNK_RAYS`.
+        Does not affect the result.
 
     Returns
     -------
@@ -354,11 +400,12 @@ def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: b
     if not (math.isfinite(scale) and scale >= 0.0):
         raise ParameterError(f"scene.scale must be finite and >= 0, got {scale}")
 
-    flat_idx = np.flatnonzero(mask.ravel())             # flat pixel indices y*W + x
-    p_all = pos.reshape(-1, 3)[flat_idx].astype(np.float64)
-    n_all = nrm.reshape(-1, 3)[flat_idx].astype(np.float64)
-    if not (np.all(np.isfinite(p_all)) and np.all(np.isfinite(n_all))):
-        raise ParameterError("gb.position / gb.geometric_normal must be finite on covered pixels")
+    # The kernels read the G-buffer in place (as float64); the hash counter of a pixel is
+    # its flat index y*W + x. (generate_rays raises ParameterError on a non-finite
+    # covered point or normal.)
+    dtype = np.float32 if pos.dtype == np.float32 and nrm.dtype == np.float32 else np.float64
+    points = np.ascontiguousarray(pos, dtype=dtype).reshape(-1, 3)
+    normals = np.ascontiguousarray(nrm, dtype=dtype).reshape(-1, 3)
 
     soft = samples_i > 1 and has_extent(lp)
     n = samples_i if soft else 1
@@ -371,14 +418,17 @@ def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: b
     chunk = int(chunk_rays) if chunk_rays is not None else REFERENCE_CHUNK_RAYS
     if chunk < 1:
         raise ParameterError(f"chunk_rays must be >= 1, got {chunk_rays}")
-    vis = np.ones(H * W, dtype=np.float32)
-    traced = {}
-    for c in trace_light_samples(caster, lp, p_all, n_all, flat_idx, n, seed, soft, offset, chunk, progress, traced):
-        vis[c.pixels] = (c.visible.sum(axis=1) / n).astype(np.float32)
-    n_rays, trace_seconds = traced.get("rays", 0), traced.get("trace_seconds", 0.0)
+    vis = np.empty(H * W, dtype=np.float32)
+    L = make_sampling(lp, n, soft, seed)
+    n_rays, embree_seconds, workers, buffer_bytes = _trace_blocks(caster, L, points, normals, mask.reshape(-1), offset,
+                                                                  chunk, vis, progress)
+    trace_seconds = embree_seconds / workers
 
     if stats is not None:
-        stats.update(rays=n_rays, seconds=time.perf_counter() - t_start,
-                     build_seconds=build_seconds, trace_seconds=trace_seconds,
-                     rays_per_second=(n_rays / trace_seconds) if trace_seconds > 0 else float("nan"))
+        seconds = time.perf_counter() - t_start
+        stats.update(rays=n_rays, seconds=seconds, build_seconds=build_seconds, trace_seconds=trace_seconds,
+                     embree_seconds=embree_seconds, threads=workers,
+                     rays_per_second=(n_rays / trace_seconds) if trace_seconds > 0 else float("nan"),
+                     wall_rays_per_second=(n_rays / seconds) if seconds > 0 else float("nan"),
+                     buffer_bytes=buffer_bytes)
     return vis.reshape(H, W)

@@ -20,10 +20,10 @@ from pathlib import Path
 from ...core.buffers import render_gbuffer, render_shadow_map, scene_memory_bytes
 from ...core.files import atomic_write_bytes
 from ...core.techniques import visibility
-from ...measure.reference import reference_visibility
 from ...vocab.errors import ShadowlabError
 from ..llvmpipe import GLPeer
 from ..llvmpipe_shadows import GLShadowRenderer
+from .reference import reference_rows
 from .scenes import build_scene, scene_info
 from .timing import TECHNIQUE_CASES, BenchmarkRefused, agreement, sweeps, time_scene, timed, upload_scene
 
@@ -69,7 +69,7 @@ def timing_worker(spec: dict) -> dict:
             if spec.get("sweep"):
                 result["sweep"] = sweeps(gl, spec["quick"])
             if spec.get("reference"):
-                result["reference"] = reference_rays(spec["quick"])
+                result["reference"] = reference_rows(spec["quick"], threads, spec["repeats"], spec["warmup"])
         finally:
             gl.release()
     result["maxrss_bytes"] = maxrss_bytes()
@@ -91,19 +91,6 @@ def _time_one_scene(entry: dict, scene, gl, repeats: int, warmup: int) -> None:
         entry["times"] = time_scene(scene, gl, geom, repeats, warmup)
     finally:
         geom.release()
-
-
-def reference_rays(quick: bool) -> dict:
-    """Rays per second of the ray-traced reference on the small scene (hard and 4 samples)."""
-
-    scene = build_scene("small", quick)
-    gb = render_gbuffer(scene)
-    out = {"width": scene.camera.width, "height": scene.camera.height}
-    for samples in (1, 4):
-        stats = {}
-        reference_visibility(scene, gb, samples=samples, stats=stats)
-        out[f"samples_{samples}"] = {k: float(v) for k, v in stats.items()}
-    return out
 
 
 def memory_worker(spec: dict) -> dict:
