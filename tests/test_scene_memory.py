@@ -12,7 +12,8 @@ allocates inside kernels (the rasterizer's binning, the PCSS row minima) nor the
 own overhead; the resident set is what "available memory" is measured against and what the
 out-of-memory killer sees. The peak is reset after the imports and a warm-up render (Linux
 ``/proc/self/clear_refs`` = 5, after returning freed heap pages with ``malloc_trim``), so it
-measures the render alone; the camera sees geometry in every pixel (the estimate counts the
+measures the render alone (read as VmHWM, which the reset clears; ``ru_maxrss`` does not);
+the camera sees geometry in every pixel (the estimate counts the
 G-buffer fully covered).
 """
 from __future__ import annotations
@@ -63,7 +64,10 @@ ctypes.CDLL("libc.so.6").malloc_trim(0)
 open("/proc/self/clear_refs", "w").write("5")
 base = int(open("/proc/self/statm").read().split()[1]) * resource.getpagesize()
 gb, _ = render(scene)
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 - base
+# VmHWM, which clear_refs reset (getrusage's ru_maxrss keeps the process's all-time peak,
+# e.g. from compiling kernels on an empty Numba cache).
+hwm = [line for line in open("/proc/self/status") if line.startswith("VmHWM:")][0]
+peak = int(hwm.split()[1]) * 1024 - base
 estimate = scene_memory_bytes(W, H, R, scene.light.faces, len(scene.triangles()), technique)
 print(json.dumps({"peak": peak, "estimate": estimate, "covered": float(gb.mask.mean()),
                   "triangles": len(scene.triangles())}))
