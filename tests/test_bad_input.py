@@ -21,9 +21,10 @@ BASE = {
 }
 
 
-def with_change(path, value):
-    """BASE with the value at ``path`` (tuple of keys) replaced; value DELETE removes it."""
-    data = copy.deepcopy(BASE)
+def with_change(path, value, doc=None):
+    """A copy of ``doc`` (default BASE) with the value at ``path`` (tuple of keys) replaced;
+    value DELETE removes it."""
+    data = copy.deepcopy(BASE if doc is None else doc)
     node = data
     for key in path[:-1]:
         node = node[key]

@@ -44,27 +44,11 @@ from shadowlab.vocab.errors import (MeshError, ParameterError, ResourceError, Sc
                                     show)
 from shadowlab.vocab.params import check_params, check_seed
 
-BASE = {
-    "camera": {"eye": [3, 2, 3], "target": [0, 0, 0], "width": 32, "height": 24},
-    "light": {"type": "spot", "position": [2, 4, 1], "target": [0, 0, 0], "resolution": 64},
-    "meshes": [{"primitive": "plane", "size": 4}, {"primitive": "box", "extents": [1, 1, 1]}],
-}
+from test_bad_input import BASE, DELETE, with_change
+
 HUGE = 10 ** 400          # a 401-digit integer
 HUGE_TEXT = "1" + "0" * 400
-DELETE = object()
-
-
-def changed(path, value, doc=None):
-    """A copy of ``doc`` (BASE) with the value at ``path`` replaced (DELETE removes it)."""
-    data = copy.deepcopy(BASE if doc is None else doc)
-    node = data
-    for key in path[:-1]:
-        node = node[key]
-    if value is DELETE:
-        del node[path[-1]]
-    else:
-        node[path[-1]] = value
-    return data
+changed = with_change
 
 
 def json_with_literal(path, literal: str) -> str:
