@@ -51,6 +51,19 @@ HUGE_TEXT = "1" + "0" * 400
 changed = with_change
 
 
+def raises_one_line(case, arg) -> str:
+    """Run a table case's thunk on ``arg``: it must raise the case's ShadowlabError subclass with
+    a one-line message holding every expected word; returns the message."""
+    _, _, thunk, exc_class, words = case
+    with pytest.raises(exc_class) as info:
+        thunk(arg)
+    message = str(info.value)
+    assert "\n" not in message and isinstance(info.value, ShadowlabError), message
+    for word in words:
+        assert word in message, message
+    return message
+
+
 def json_with_literal(path, literal: str) -> str:
     """BASE as JSON text with the raw ``literal`` (e.g. a 400-digit integer) at ``path``."""
     return json.dumps(changed(path, "@@RAW@@")).replace('"@@RAW@@"', literal)
@@ -216,13 +229,7 @@ API_CASES = [
 
 @pytest.mark.parametrize("case", API_CASES, ids=[c[0] for c in API_CASES])
 def test_api_refuses_what_kernels_cannot_index(case, tiny):
-    _, _, thunk, exc_class, words = case
-    with pytest.raises(exc_class) as info:
-        thunk(tiny)
-    message = str(info.value)
-    assert "\n" not in message and isinstance(info.value, ShadowlabError)
-    for word in words:
-        assert word in message, message
+    raises_one_line(case, tiny)
 
 
 def test_contiguous_copies_give_the_same_visibility(tiny):
@@ -353,13 +360,7 @@ def _vsm_with_memory(tmp):
 
 @pytest.mark.parametrize("case", MEMORY_CASES, ids=[c[0] for c in MEMORY_CASES])
 def test_memory_is_checked_before_it_is_spent(case, tmp_path):
-    _, _, thunk, exc_class, words = case
-    with pytest.raises(exc_class) as info:
-        thunk(tmp_path)
-    message = str(info.value)
-    assert "\n" not in message and isinstance(info.value, ShadowlabError)
-    for word in words:
-        assert word in message, message
+    raises_one_line(case, tmp_path)
     assert not (tmp_path / "out").exists()
 
 
@@ -409,12 +410,7 @@ NOTHING_CASES = [
 
 @pytest.mark.parametrize("case", NOTHING_CASES, ids=[c[0] for c in NOTHING_CASES])
 def test_nothing_comparable_is_one_clear_line(case, tmp_path):
-    _, _, thunk, exc_class, words = case
-    with pytest.raises(exc_class) as info:
-        thunk(tmp_path)
-    assert "\n" not in str(info.value)
-    for word in words:
-        assert word in str(info.value), str(info.value)
+    raises_one_line(case, tmp_path)
     assert not (tmp_path / "out").exists()
 
 
@@ -652,14 +648,8 @@ ALL_CASES = HUGE_CASES + TRACEBACK_CASES + SILENT_CASES + MESSAGE_CASES
 
 @pytest.mark.parametrize("case", ALL_CASES, ids=[c[0] for c in ALL_CASES])
 def test_bad_input_is_one_line_naming_the_problem(case, tmp_path):
-    _, _, thunk, exc_class, words = case
-    with pytest.raises(exc_class) as info:
-        thunk(tmp_path)
-    message = str(info.value)
-    assert "\n" not in message and message.isprintable(), message
-    assert isinstance(info.value, ShadowlabError)
-    for word in words:
-        assert word in message, message
+    message = raises_one_line(case, tmp_path)
+    assert message.isprintable(), message
 
 
 def test_a_fifo_scene_never_blocks(tmp_path):
