@@ -11,6 +11,7 @@ import pytest
 
 import shadowlab as sl
 from shadowlab import cli
+from shadowlab.core.document import Where
 from shadowlab.cli.common import parse_set
 from shadowlab.vocab.errors import MeshError, ParameterError, ResourceError, SceneError, ShadowlabError
 
@@ -159,9 +160,7 @@ def test_out_of_range_face_index_is_named():
 
 
 def _where(text):
-    from shadowlab.core.scene import _Where
-
-    return _Where("s.json", [text])
+    return Where("s.json", [text])
 
 
 def test_degenerate_triangles_are_skipped_counted_and_reported(tmp_path):

@@ -30,8 +30,6 @@ from .document import (Where, check_depth, check_keys, file_problem, matrix, num
 from .memory import check_triangles
 from .meshes import PRIMITIVES, Mesh, build_mesh, face_normals, load_mesh_file, make_primitive, primitive_triangles
 
-_Where = Where  # the name tests/test_bad_input.py uses
-
 
 @dataclass(frozen=True)
 class Camera:
