@@ -2,7 +2,8 @@
 
 Output names are a contract (docs/outputs.md): image.png, visibility.npy, gbuffer.npz,
 shadow_map.npz, meta.json, and with ``pictures`` a PNG of the shadow map and of each
-G-buffer channel.
+G-buffer channel. A directional light with cascades adds cascade_index.npy (and with
+``pictures`` cascades.png); its shadow_map.npz holds every cascade.
 """
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ import numpy as np
 
 from .vocab.constants import __version__
 from .core.scene import Scene, describe_camera, describe_light
-from .core.buffers import render_gbuffer, render_shadow_map
+from .core.buffers import render_gbuffer
+from .core.cascaded import CascadedShadowMap, cascade_picture, render_light, select_cascades
 from .core.techniques import visibility
 from .core.shading import depth_to_gray8, shade, to_srgb8
 from .core.files import OutputSet
@@ -24,13 +26,15 @@ from .core.files import OutputSet
 RENDER_FILES = ("visibility.npy", "gbuffer.npz", "shadow_map.npz", "image.png", "meta.json")
 PICTURE_FILES = ("shadow_map.png", "gbuffer_depth.png", "gbuffer_normal.png", "gbuffer_geometric_normal.png",
                  "gbuffer_albedo.png", "gbuffer_position.png", "gbuffer_mask.png", "visibility.png")
+#: The extra files of a render whose light has cascades, and its extra picture.
+CASCADE_FILES, CASCADE_PICTURE_FILES = ("cascade_index.npy",), ("cascades.png",)
 
 
 def render(scene: Scene, technique: str = "hard", overrides: dict | None = None):
     """Run both passes and the technique; returns (sm, gb, vis, image, info dict)."""
     params = scene.technique_params(technique, overrides)
     t0 = time.perf_counter()
-    sm = render_shadow_map(scene)
+    sm = render_light(scene)
     t1 = time.perf_counter()
     gb = render_gbuffer(scene)
     t2 = time.perf_counter()
@@ -69,8 +73,13 @@ def meta_for(scene: Scene, info: dict) -> dict:
 def write_render(out_dir, scene: Scene, sm, gb, vis, image, info, pictures: bool = False) -> list:
     """Write the documented outputs of one render into ``out_dir`` as one set (the previous
     render's files there are replaced whole, see shadowlab.core.files); returns the paths."""
-    squeeze = (lambda a: a[0]) if sm.faces == 1 else (lambda a: a)
-    with OutputSet(out_dir, "render", names=RENDER_FILES + (PICTURE_FILES if pictures else ())) as put:
+    cascaded = isinstance(sm, CascadedShadowMap)
+    squeeze = (lambda a: a[0]) if sm.faces == 1 and not cascaded else (lambda a: a)
+    names = RENDER_FILES + (PICTURE_FILES if pictures else ())
+    if cascaded:
+        names += CASCADE_FILES + (CASCADE_PICTURE_FILES if pictures else ())
+        cascade_index = select_cascades(gb, sm).index
+    with OutputSet(out_dir, "render", names=names) as put:
         put.save_npy("visibility.npy", vis.astype(np.float32))
         put.save_npz("gbuffer.npz", position=gb.position, normal=gb.normal, geometric_normal=gb.geometric_normal,
                      albedo=gb.albedo, depth=gb.depth, linear_depth=gb.linear_depth, mask=gb.mask,
@@ -78,7 +87,12 @@ def write_render(out_dir, scene: Scene, sm, gb, vis, image, info, pictures: bool
                      clip_from_view=gb.clip_from_view)
         put.save_npz("shadow_map.npz", depth=squeeze(sm.depth), second_depth=squeeze(sm.second_depth),
                      linear_depth=squeeze(sm.linear_depth), triangle_id=squeeze(sm.triangle_id),
-                     light_view=squeeze(sm.light_view), light_proj=sm.light_proj)
+                     light_view=squeeze(sm.light_view), light_proj=sm.light_proj,
+                     **({"split_distances": sm.split_distances} if cascaded else {}))
+        if cascaded:
+            put.save_npy("cascade_index.npy", cascade_index)
+            if pictures:
+                put.save_png("cascades.png", to_srgb8(cascade_picture(cascade_index, image)))
         put.save_png("image.png", to_srgb8(image))
         if pictures:
             faces = [sm.depth[f] for f in range(sm.faces)]
@@ -98,4 +112,5 @@ def write_render(out_dir, scene: Scene, sm, gb, vis, image, info, pictures: bool
     return put.paths
 
 
-__all__ = ["render", "write_render", "meta_for", "RENDER_FILES", "PICTURE_FILES"]
+__all__ = ["render", "write_render", "meta_for", "RENDER_FILES", "PICTURE_FILES", "CASCADE_FILES",
+           "CASCADE_PICTURE_FILES"]

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from ..core.scene import load_scene
 from ..demo import demo_scene
-from ..pipeline import PICTURE_FILES, RENDER_FILES, render, write_render
+from ..pipeline import CASCADE_FILES, CASCADE_PICTURE_FILES, PICTURE_FILES, RENDER_FILES, render, write_render
 from ..warmup import warmup
 from .common import (add_out, add_scene, add_set, add_technique, add_threads, apply_threads, check_out, say,
                      technique_overrides)
@@ -17,7 +17,7 @@ from .common import (add_out, add_scene, add_set, add_technique, add_threads, ap
 def _render(args, make_scene, pictures: bool) -> int:
     apply_threads(args)
     overrides = technique_overrides(args)
-    check_out(args, RENDER_FILES + (PICTURE_FILES if pictures else ()))
+    check_out(args, RENDER_FILES + CASCADE_FILES + (PICTURE_FILES + CASCADE_PICTURE_FILES if pictures else ()))
     scene = make_scene()
     sm, gb, vis, image, info = render(scene, args.technique, overrides)
     write_render(args.out, scene, sm, gb, vis, image, info, pictures=pictures)

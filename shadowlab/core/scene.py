@@ -25,6 +25,7 @@ from ..vocab.constants import (LIGHT_TYPES, MAX_ANGLE_DEG, MAX_COORDINATE, MAX_S
 from ..vocab.errors import ParameterError, SceneError, closest, escape, show
 from ..vocab.params import check_params, check_scene_params
 from ..vocab.transforms import cube_face_views, look_at, look_at_basis, ortho, perspective
+from .cascades import Cascades, check_against_camera, read_cascades
 from .document import (Where, check_depth, check_keys, file_problem, matrix, number, parse_json, parse_toml,
                        read_regular_file, vector)
 from .memory import check_triangles
@@ -70,7 +71,9 @@ class Light:
     size: world-space width of the square area light (spot; square spanned by the shadow
         camera's right and up axes) or diameter of a spherical light (point); 0 = point.
     angular_size_deg: directional only: angular width of the square light (0 = one direction).
-    resolution: shadow-map side in texels (each cube face for point lights).
+    resolution: shadow-map side in texels (each cube face for point lights; each cascade).
+    cascades: directional only: cascaded shadow maps (:class:`~shadowlab.core.cascades.Cascades`),
+        or None for one map; the light's box is then only its depth slab and axes.
     """
 
     type: str
@@ -85,11 +88,15 @@ class Light:
     size: float = 0.0
     angular_size_deg: float = 0.0
     intensity: float = 1.0
+    cascades: Cascades | None = None
 
     def __post_init__(self):
         where = Where(None, ("light",))
         _check_light_type(self.type, where)
-        read_light(_document(self, LIGHT_KEYS_BY_TYPE[self.type]), where)
+        if self.cascades is not None and not isinstance(self.cascades, Cascades):
+            (where / "cascades").fail(f"must be a Cascades, got {type(self.cascades).__name__}")
+        keys = LIGHT_KEYS_BY_TYPE[self.type]
+        read_light(_document(self, keys + (("cascades",) if "cascades" not in keys else ())), where)
 
     @property
     def faces(self) -> int:
@@ -134,6 +141,8 @@ class Scene:
             raise SceneError(f"Scene.light must be a Light, got {type(self.light).__name__}")
         if not isinstance(self.meshes, list) or any(not isinstance(m, Mesh) for m in self.meshes):
             raise SceneError("Scene.meshes must be a list of Mesh (build them with build_mesh)")
+        if self.light.cascades is not None:
+            check_against_camera(self.light.cascades, self.camera, Where(self.source, ("light", "cascades")))
         if not isinstance(self.params, dict):
             raise ParameterError(f"Scene.params must be a table of technique name -> parameters, got "
                                  f"{type(self.params).__name__}")
@@ -232,6 +241,8 @@ def describe_light(light: Light) -> dict:
         out["fov_y_deg"] = light.fov_y_deg
     if light.type == "directional":
         out.update(half_extent=light.half_extent, angular_size_deg=light.angular_size_deg)
+        if light.cascades is not None:
+            out["cascades"] = light.cascades.document()
     else:
         out["size"] = light.size
     return out
@@ -239,11 +250,11 @@ def describe_light(light: Light) -> dict:
 
 CAMERA_KEYS = ("eye", "target", "up", "fov_y_deg", "width", "height", "near", "far")
 LIGHT_KEYS = ("type", "position", "target", "up", "fov_y_deg", "half_extent", "near", "far",
-              "resolution", "size", "angular_size_deg", "intensity")
+              "resolution", "size", "angular_size_deg", "intensity", "cascades")
 LIGHT_KEYS_BY_TYPE = {
     "spot": ("type", "position", "target", "up", "fov_y_deg", "near", "far", "resolution", "size", "intensity"),
     "directional": ("type", "position", "target", "up", "half_extent", "near", "far", "resolution",
-                    "angular_size_deg", "intensity"),
+                    "angular_size_deg", "intensity", "cascades"),
     "point": ("type", "position", "near", "far", "resolution", "size", "intensity"),
 }
 MESH_KEYS = ("path", "primitive", "size", "extents", "radius", "subdivisions", "transform", "albedo",
@@ -258,6 +269,10 @@ def _document(obj, keys) -> dict:
     out = {}
     for key in keys:
         value = getattr(obj, key)
+        if isinstance(value, Cascades):
+            value = value.document()
+        elif value is None and key == "cascades":
+            continue
         out[key] = value.tolist() if isinstance(value, np.ndarray) else value
     return out
 
@@ -327,6 +342,7 @@ def read_light(obj, where) -> dict:
     for key in obj:
         if key not in LIGHT_KEYS_BY_TYPE[kind]:
             hint = " (directional lights take angular_size_deg)" if key == "size" else ""
+            hint = " (cascaded shadow maps are for directional lights)" if key == "cascades" else hint
             (where / key).fail(f"'{key}' does not apply to a {kind} light{hint}")
     position = vector(obj, "position", where)
     near = number(obj, "near", where, default=0.5, lo=0, lo_open=True, hi=MAX_COORDINATE)
@@ -353,6 +369,8 @@ def read_light(obj, where) -> dict:
         kwargs["angular_size_deg"] = number(obj, "angular_size_deg", where, default=0.0, lo=0, hi=90, hi_open=True)
         h = kwargs["half_extent"]
         _check_projection(ortho(-h, h, -h, h, near, far), where)
+        if obj.get("cascades") is not None:
+            kwargs["cascades"] = read_cascades(obj["cascades"], where / "cascades")
     else:
         kwargs["size"] = number(obj, "size", where, default=0.0, lo=0, hi=MAX_COORDINATE)
     if kind == "point":

@@ -69,3 +69,10 @@ MAX_TEXELS = 1024.0
 MAX_WORLD = MAX_COORDINATE
 # Seeds of the ray-traced reference's jitter hash are unsigned 64-bit integers.
 MAX_REFERENCE_SEED = 2**64 - 1
+
+# Cascaded shadow maps of a directional light (docs/cascades.md): split schemes, fits of each
+# cascade's box to its slice of the view frustum, how a pixel picks its cascade, and the count.
+CASCADE_SPLITS = ("uniform", "log", "pssm")
+CASCADE_FITS = ("sphere", "box")
+CASCADE_SELECTS = ("depth", "projection")
+MAX_CASCADES = 8

@@ -27,6 +27,7 @@ from ...vocab.errors import ParameterError, show
 from ...vocab.params import check_params
 from ...vocab.transforms import cube_face_views
 from ..buffers import TECHNIQUE_BYTES_PER_TEXEL, GBuffer, ShadowMap
+from ..cascaded import CascadedShadowMap, cascade_visibility
 from ..memory import check_bytes
 from .comparison import bias, hard, pcf
 from .filterable import esm, vsm
@@ -210,12 +211,16 @@ def visibility(gb, sm, technique: str = "hard", **params) -> np.ndarray:
 
     Args:
         gb: the camera G-buffer (:func:`shadowlab.render_gbuffer`).
-        sm: the light's shadow map (:func:`shadowlab.render_shadow_map`) of the same scene.
+        sm: the light's shadow map (:func:`shadowlab.render_shadow_map`) of the same scene, or
+            its :class:`~shadowlab.core.cascaded.CascadedShadowMap` (each cascade's pixels get
+            this technique on that cascade, see shadowlab.core.cascaded).
         technique: one of ``technique_names()``; parameters as in ``TECHNIQUE_PARAMS``.
     Raises ParameterError on a bad name, parameter or buffer, ResourceError when the
     technique's scratch would not fit in memory.
     """
     full = check_params(technique, params)
+    if isinstance(sm, CascadedShadowMap):
+        return cascade_visibility(gb, sm, technique, full, lambda g, m, p: visibility(g, m, technique, **p))
     gb, sm = check_buffers(gb, sm)
     scratch = sm.depth.size * TECHNIQUE_BYTES_PER_TEXEL.get(technique, 0) + gb.mask.size * 4
     check_bytes(scratch, f"{technique} on a {sm.faces} x {sm.resolution}^2 shadow map")
