@@ -13,6 +13,7 @@ from ...vocab.constants import CUBE_FACE_NAMES, LIGHT_TYPE_CODES, POINT, __versi
 from ...vocab.errors import ParameterError
 from ...vocab.params import TECHNIQUE_PARAMS, check_params, technique_names
 from ...vocab.patterns import PIXEL_HASH_GLSL, grid_taps, pixel_hash_vectors, poisson_disk, vogel_disk
+from ...core.cascaded import cascade_matrices
 from ...core.files import OutputSet, json_bytes
 from ...core.scene import describe_camera, describe_light
 
@@ -120,6 +121,19 @@ def describe_params(technique: str, params: dict) -> dict:
     return {k: {"value": v, "unit": spec[k].unit, "doc": spec[k].doc} for k, v in params.items()}
 
 
+def cascades_description(light, camera) -> dict:
+    """The ``light.cascades`` entry of cameras.json: the table, the split distances and each
+    cascade's matrices (the light's own matrices are then only its axes and depth slab)."""
+    m = cascade_matrices(light, camera)
+    return {**light.cascades.document(), "split_distances": m.split_distances.tolist(),
+            "rule": "cascade i covers view distances [split_distances[i], split_distances[i + 1]) along the "
+                    "camera's view axis ('depth' select) or is the first map containing the point "
+                    "('projection'); its shadow map is rendered with its own view_from_world and clip_from_view",
+            "cascade": [{"view_from_world": _matrix(v), "clip_from_view": _matrix(p), "clip_from_world": _matrix(p @ v),
+                         "half_extent": float(h), "texel_world": float(t)}
+                        for v, p, h, t in zip(m.view_from_world, m.clip_from_view, m.half_extent, m.texel_world)]}
+
+
 def export_description(scene, technique: str | None = None, overrides: dict | None = None) -> dict:
     """The ``cameras.json`` document of a scene (see docs/oracle.md)."""
     cam, light = scene.camera, scene.light
@@ -145,6 +159,8 @@ def export_description(scene, technique: str | None = None, overrides: dict | No
         clip_from_world=([_matrix(light_proj @ v) for v in views] if point
                          else _matrix(light_proj @ views[0])),
         viewport=[0, 0, light.resolution, light.resolution])
+    if light.cascades is not None:
+        light_out["cascades"] = cascades_description(light, cam)
     if point:
         light_out["face_names"] = list(CUBE_FACE_NAMES)
         light_out["face_rule"] = ("a point P goes to the face of the major axis of P - position (GL order "
