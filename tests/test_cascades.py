@@ -327,3 +327,37 @@ def test_bad_cascades_from_python_raise_scene_errors():
     with pytest.raises(SceneError, match="light.cascades.split"):
         Cascades(count=3, split=(4.0, 1.0))
 
+
+
+@pytest.mark.gl
+def test_cascade_maps_agree_with_llvmpipe(cascaded):
+    """Mesa llvmpipe renders each cascade's map from the exported matrices: same depths."""
+    from shadowlab.peers.llvmpipe import GLPeer
+    from test_llvmpipe_agreement import assert_agreement, compare
+
+    scene, csm, _ = cascaded
+    m = cascade_matrices(scene.light, scene.camera)
+    with GLPeer() as peer:
+        for i in range(csm.count):
+            stats = compare(peer, scene.triangles(), m.view_from_world[i], m.clip_from_view[i], 128, 128)
+            assert_agreement(stats)
+
+
+def test_check_compares_a_cascaded_shadow_map_per_cascade(tmp_path, cascaded):
+    from shadowlab.measure.oracle import run_check
+
+    scene, csm, gb = cascaded
+    theirs = tmp_path / "theirs.npy"
+    np.save(theirs, csm.depth)
+    ok = run_check(scene, theirs, kind="shadow_map", reference_samples=0, buffers=(csm, gb))
+    assert ok.agree and [c["verdict"] for c in ok.report["cascades"]] == ["agree"] * 4
+    bad = csm.depth.copy()
+    bad[2] = np.where(bad[2] < 1.0, bad[2] + 1e-3, bad[2])  # cascade 2 stored with a depth offset
+    np.save(theirs, bad)
+    res = run_check(scene, theirs, kind="shadow_map", reference_samples=0, buffers=(csm, gb), out_dir=tmp_path / "c")
+    assert not res.agree and res.report["worst_cascade"] == 2
+    assert [c["verdict"] for c in res.report["cascades"]] == ["agree", "agree", "differ", "agree"]
+    assert json.loads((tmp_path / "c" / "check.json").read_text())["verdict"] == "differ"
+    np.save(theirs, csm.depth[0])
+    with pytest.raises(sl.ShadowlabError, match=r"\(4, 128, 128\)"):
+        run_check(scene, theirs, kind="shadow_map", reference_samples=0, buffers=(csm, gb))

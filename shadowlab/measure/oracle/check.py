@@ -8,6 +8,8 @@ and writes the verdict (:mod:`.verdict`, :mod:`.pictures`).
 """
 from __future__ import annotations
 
+import copy
+import dataclasses
 import math
 
 import numpy as np
@@ -15,6 +17,7 @@ import numpy as np
 from ...vocab.constants import HARD_TECHNIQUES, LIGHT_TYPE_CODES, POINT, __version__
 from ...vocab.errors import ParameterError, closest
 from ...core.buffers import render_gbuffer, render_shadow_map
+from ...core.cascaded import cascade_lights, render_cascaded_shadow_map
 from ..reference import reference_visibility
 from .causes import likely_causes
 from .conventions import DepthFrame, has_channels, parse_convention, plausible_conventions, select_channel, to_shadowlab
@@ -95,6 +98,9 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
     """
     if kind not in KINDS:
         raise ParameterError(f"unknown --kind '{kind}'{closest(kind, KINDS)}; choose one of {', '.join(KINDS)}")
+    if scene.light.cascades is not None and kind != "depth":
+        return _check_cascades(scene, theirs_path, technique, kind, conventions, auto, array, overrides, tolerance,
+                               max_fraction, reference_samples, out_dir, loaded, buffers)
     params = scene.technique_params(technique, overrides)
     tol = DEFAULT_TOLERANCE[kind] if tolerance is None else float(tolerance)
     if not (math.isfinite(tol) and tol >= 0):
@@ -211,3 +217,48 @@ def _reference_quality(scene, gb, kind, technique, theirs, ours, tol, samples) -
         r = buffer_difference(buf[mask], ref[mask], tol)
         out[name] = {"mae": difference_summary(r)["mae"], "fraction_beyond_tolerance": r["fraction"]}
     return out
+
+
+# ---------------------------------------------------------------------------------------
+# Cascaded shadow maps (issue 12): their (count, R, R) map is checked cascade by cascade.
+
+
+def _check_cascades(scene, theirs_path, technique, kind, conventions, auto, array, overrides, tolerance,
+                    max_fraction, reference_samples, out_dir, loaded, buffers) -> CheckResult:
+    """A check of a scene whose light has cascades: ``shadow_map`` compares their (count, R, R)
+    map with shadowlab's cascade by cascade (each as the one-map check of that cascade's light
+    camera); the verdict agrees when every cascade agrees. ``visibility`` is not handled yet."""
+    if kind != "shadow_map":
+        raise ParameterError("check --kind visibility does not handle cascaded shadow maps yet: check each "
+                             "cascade's map with --kind shadow_map, or the camera depth with --kind depth")
+    count, r = scene.light.cascades.count, scene.light.resolution
+    if loaded is None:
+        loaded = load_buffer(theirs_path, array=array, kind=kind, max_values=count * r * r * len(CHANNEL_NAMES))
+    if loaded.data.shape[:3] != (count, r, r):
+        raise BufferFileError(f"{loaded.path}: shape {loaded.data.shape} does not match the light's {count} cascades, "
+                              f"expected ({count}, {r}, {r}) (cascade, rows, columns)")
+    csm, gb = buffers if buffers is not None else (render_cascaded_shadow_map(scene), render_gbuffer(scene))
+    lights, _ = cascade_lights(scene.light, scene.camera)
+    checks = []
+    for i, light in enumerate(lights):
+        one = copy.copy(scene)
+        one.light = light
+        checks.append(run_check(one, None, technique, kind, conventions, auto, overrides=overrides,
+                                tolerance=tolerance, max_fraction=max_fraction, reference_samples=reference_samples,
+                                loaded=dataclasses.replace(loaded, data=loaded.data[i]),
+                                buffers=(csm.maps[i], gb)))
+    worst = max(range(count), key=lambda i: (not checks[i].agree, checks[i].report["result"]["fraction"]))
+    report = dict(checks[worst].report, scene={"source": scene.source, "digest": scene.digest},
+                  verdict="agree" if all(c.agree for c in checks) else "differ", worst_cascade=worst,
+                  cascades=[{"cascade": i, "verdict": c.report["verdict"], "result": c.report["result"],
+                             "convention": c.report["convention"]} for i, c in enumerate(checks)])
+    report["exit_status"] = 0 if report["verdict"] == "agree" else 1
+    check = CheckResult(agree=report["verdict"] == "agree", report=report,
+                        theirs=np.stack([c.theirs for c in checks]), ours=np.stack([c.ours for c in checks]),
+                        signed=np.stack([c.signed for c in checks]))
+    verdicts = [next(line for line in c.lines if line.startswith("verdict")) for c in checks]
+    check.lines = [f"cascade {i}: {v}" for i, v in enumerate(verdicts)] + [f"worst cascade {worst}:"] + \
+        checks[worst].lines
+    if out_dir is not None:
+        write_check(out_dir, check)
+    return check
