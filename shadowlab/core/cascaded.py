@@ -193,6 +193,15 @@ class CascadedShadowMap:
         sizes = self.texel_world_sizes
         return sizes[0] / sizes
 
+    def cascade_containing(self, point) -> int:
+        """Index of the first cascade whose map contains world ``point`` (3,); the last if none."""
+        p = np.asarray(point, dtype=np.float64).reshape(1, 3)
+        for i, m in enumerate(self.maps):
+            x, y, depth = _project(m, p)
+            if abs(x[0]) <= 1.0 and abs(y[0]) <= 1.0 and 0.0 <= depth[0] <= 1.0:
+                return i
+        return self.count - 1
+
     @property
     def open_casters(self) -> tuple:
         names = []

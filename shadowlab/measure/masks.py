@@ -22,6 +22,7 @@ import numpy as np
 
 from ..vocab.constants import DIRECTIONAL, LIGHT_TYPE_CODES, POINT
 from ..vocab.errors import ParameterError
+from ..core.cascaded import CascadedShadowMap, select_cascades
 
 #: A visibility below this is a "shadowed" decision, at or above it "lit" (the decision a
 #: binary shadow test would make); :func:`shadow_boundary` binarises the reference with it.
@@ -59,8 +60,13 @@ def light_space(gb, sm) -> dict:
     +0.5, v grows downwards), ``depth`` (window depth in that face), ``linear_depth``
     (world units along the face's view axis), ``w_positive`` (bool: in front of the
     light's camera), ``to_light`` ((H, W, 3) unit world vector towards the light) and
-    ``texel_world`` (world width of one texel at the pixel's depth).
+    ``texel_world`` (world width of one texel at the pixel's depth). For a
+    :class:`~shadowlab.core.cascaded.CascadedShadowMap` ``face`` is the pixel's cascade (its
+    projection and texel size are used); a pixel no cascade covers is outside (``w_positive``
+    False) and lies in cascade 0 for the other fields.
     """
+    if isinstance(sm, CascadedShadowMap):
+        return _cascade_light_space(gb, sm)
     pos = np.asarray(gb.position, dtype=np.float64)
     views = np.asarray(sm.light_view, dtype=np.float64)
     proj = np.asarray(sm.light_proj, dtype=np.float64)
@@ -86,6 +92,22 @@ def light_space(gb, sm) -> dict:
         texel = sm.texel_world_size * np.maximum(lin, 0.0)
     return {"face": face, "u": u, "v": v, "depth": depth, "linear_depth": lin, "w_positive": w_positive,
             "to_light": to_light(sm, pos), "texel_world": texel}
+
+
+def _cascade_light_space(gb, csm) -> dict:
+    """:func:`light_space` on a cascaded map: each pixel in its selected cascade."""
+    index = select_cascades(gb, csm).index
+    face = np.maximum(index, 0).astype(np.int64)
+    pos = np.asarray(gb.position, dtype=np.float64)
+    m = np.asarray(csm.light_view, dtype=np.float64)[face]
+    vp = np.einsum("hwij,hwj->hwi", m[..., :3], pos) + m[..., 3]
+    clip = np.einsum("hwij,hwj->hwi", np.asarray(csm.light_proj, dtype=np.float64)[face], vp)
+    res = csm.resolution
+    u, v = (clip[..., 0] + 1.0) * 0.5 * res, (1.0 - clip[..., 1]) * 0.5 * res
+    toward = np.linalg.inv(np.asarray(csm.light_view[0], dtype=np.float64))[:3, 2]
+    return {"face": face, "u": u, "v": v, "depth": 0.5 * clip[..., 2] + 0.5, "linear_depth": -vp[..., 2],
+            "w_positive": index >= 0, "to_light": np.broadcast_to(toward, pos.shape).copy(),
+            "texel_world": csm.texel_world_sizes[face]}
 
 
 def in_light_frustum(gb, sm, ls=None) -> np.ndarray:

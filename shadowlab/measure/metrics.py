@@ -49,6 +49,7 @@ import numpy as np
 
 from ..vocab.constants import DIRECTIONAL, LIGHT_TYPE_CODES, POINT
 from ..vocab.errors import ParameterError, escape, show
+from ..core.cascaded import CascadedShadowMap
 from .masks import DARK_THRESHOLD, cube_faces, dilate, shadow_boundary, valid_pixels
 # Also read as metrics.* by report.py, plots.py and docs/make_lecture_figures.py (masks.py is their home).
 
@@ -358,6 +359,8 @@ def contact_gap(vis, reference, gb, origin, direction, *, receiver_mesh: int | N
 def texel_world_at(sm, point) -> float:
     """World width of one shadow-map texel at world ``point`` (face of the point for point lights)."""
     p = np.asarray(point, dtype=np.float64)
+    if isinstance(sm, CascadedShadowMap):  # the cascade a 'projection' select would use there
+        return float(sm.texel_world_sizes[sm.cascade_containing(p)])
     if LIGHT_TYPE_CODES[sm.light_type] == DIRECTIONAL:
         return float(sm.texel_world_size)
     face = int(cube_faces(p - np.asarray(sm.position))) if LIGHT_TYPE_CODES[sm.light_type] == POINT else 0

@@ -52,7 +52,8 @@ from ..vocab.constants import HARD_TECHNIQUES, SOFT_TECHNIQUES
 from ..vocab.errors import ParameterError, SceneError
 from ..vocab.params import TECHNIQUE_PARAMS, check_params, check_seed
 from ..core.scene import describe_camera, describe_light
-from ..core.buffers import render_gbuffer, render_shadow_map
+from ..core.buffers import render_gbuffer
+from ..core.cascaded import render_light
 from ..core.techniques import visibility
 from ..core.files import OutputSet
 from . import metrics
@@ -193,7 +194,7 @@ def run_compare(scene, runs, samples: int = 256, seed: int = 0, progress: bool =
     seed = check_seed(seed, "the reference seed")
     timings = {}
     t0 = time.perf_counter()
-    sm = render_shadow_map(scene)
+    sm = render_light(scene)  # a directional light with cascades: every cascade, each pixel on its own
     timings["light_pass_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     gb = render_gbuffer(scene)
