@@ -3,7 +3,7 @@
 The pipeline is five composable functions over plain arrays and dataclasses::
 
     scene = load_scene("scene.json")
-    sm = render_shadow_map(scene)         # light pass
+    sm = render_shadow_map(scene)         # light pass (render_light: also a directional light's cascades)
     gb = render_gbuffer(scene)            # camera pass
     vis = visibility(gb, sm, "hard")      # (H, W) float32, 1 = lit
     img = shade(scene, gb, vis)           # (H, W, 3) float32 linear RGB
@@ -14,6 +14,8 @@ metrics, reports, oracle) -> front ends (this module, ``pipeline``, ``cli``, ``p
 This module is a front end: it may import from every layer.
 """
 from .core.buffers import GBuffer, ShadowMap, interpolate, render_gbuffer, render_shadow_map
+from .core.cascaded import CascadedShadowMap, CascadeMatrices, cascade_matrices, render_light, select_cascades
+from .core.cascades import Cascades
 from .core.raster import rasterize
 from .core.scene import Camera, Light, Mesh, Scene, build_mesh, load_scene, scene_from_dict
 from .core.shading import shade
@@ -29,4 +31,5 @@ __all__ = ["Camera", "Light", "Mesh", "Scene", "GBuffer", "ShadowMap", "load_sce
            "render_shadow_map", "render_gbuffer", "interpolate", "rasterize", "visibility", "shade",
            "reference_visibility", "warmup", "technique_names", "TECHNIQUE_PARAMS", "ShadowlabError", "SceneError",
            "MeshError", "ParameterError", "ResourceError", "OutputError", "ShadowlabWarning", "__version__",
-           "sweep", "tune"]
+           "sweep", "tune", "Cascades", "CascadedShadowMap", "CascadeMatrices", "cascade_matrices", "render_light",
+           "select_cascades"]

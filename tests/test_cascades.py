@@ -361,3 +361,18 @@ def test_check_compares_a_cascaded_shadow_map_per_cascade(tmp_path, cascaded):
     np.save(theirs, csm.depth[0])
     with pytest.raises(sl.ShadowlabError, match=r"\(4, 128, 128\)"):
         run_check(scene, theirs, kind="shadow_map", reference_samples=0, buffers=(csm, gb))
+
+
+def test_check_visibility_on_a_cascaded_light_uses_the_cascades(tmp_path, cascaded):
+    """Their visibility computed with cascades agrees; the same technique on one map does not."""
+    from shadowlab.measure.oracle import run_check
+
+    scene, csm, gb = cascaded
+    theirs = tmp_path / "vis.npy"
+    np.save(theirs, sl.visibility(gb, csm, "pcf"))
+    ok = run_check(scene, theirs, technique="pcf", kind="visibility", reference_samples=0)
+    assert ok.agree, ok.lines
+    single = sl.render_shadow_map(scene)  # the light's own box, no cascades
+    np.save(theirs, sl.visibility(gb, dataclasses.replace(single, scene_digest=None), "pcf"))
+    res = run_check(scene, theirs, technique="pcf", kind="visibility", reference_samples=0, out_dir=tmp_path / "c")
+    assert not res.agree and res.report["where"]["outside_light_frustum"]["pixels"] > 0

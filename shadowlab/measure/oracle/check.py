@@ -16,8 +16,8 @@ import numpy as np
 
 from ...vocab.constants import HARD_TECHNIQUES, LIGHT_TYPE_CODES, POINT, __version__
 from ...vocab.errors import ParameterError, closest
-from ...core.buffers import render_gbuffer, render_shadow_map
-from ...core.cascaded import cascade_lights, render_cascaded_shadow_map
+from ...core.buffers import render_gbuffer
+from ...core.cascaded import CascadedShadowMap, cascade_lights, render_cascaded_shadow_map, render_light
 from ..reference import reference_visibility
 from .causes import likely_causes
 from .conventions import DepthFrame, has_channels, parse_convention, plausible_conventions, select_channel, to_shadowlab
@@ -98,7 +98,7 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
     """
     if kind not in KINDS:
         raise ParameterError(f"unknown --kind '{kind}'{closest(kind, KINDS)}; choose one of {', '.join(KINDS)}")
-    if scene.light.cascades is not None and kind != "depth":
+    if scene.light.cascades is not None and kind == "shadow_map":
         return _check_cascades(scene, theirs_path, technique, kind, conventions, auto, array, overrides, tolerance,
                                max_fraction, reference_samples, out_dir, loaded, buffers)
     params = scene.technique_params(technique, overrides)
@@ -118,13 +118,14 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
     tol = max(tol, 0.5 * loaded.quantum)
     raw = _fit_layout(loaded.data, kind, scene)
 
-    sm, gb = buffers if buffers is not None else (render_shadow_map(scene), render_gbuffer(scene))
+    sm, gb = buffers if buffers is not None else (render_light(scene), render_gbuffer(scene))
     ours = our_buffer(kind, gb, sm, technique, params)
     if kind == "depth":
         cam = scene.camera
         frame = DepthFrame(cam.clip_from_view, cam.near, cam.far)
-    else:
-        frame = DepthFrame(sm.light_proj, sm.near, sm.far)
+    else:  # cascades share the light's depth slab: cascade 0's projection has its depth rows
+        frame = DepthFrame(sm.maps[0].light_proj if isinstance(sm, CascadedShadowMap) else sm.light_proj, sm.near,
+                           sm.far)
 
     channels = raw.shape[-1] if has_channels(raw, kind) else 0
     if channels and "channel" not in fixed:
@@ -227,10 +228,8 @@ def _check_cascades(scene, theirs_path, technique, kind, conventions, auto, arra
                     max_fraction, reference_samples, out_dir, loaded, buffers) -> CheckResult:
     """A check of a scene whose light has cascades: ``shadow_map`` compares their (count, R, R)
     map with shadowlab's cascade by cascade (each as the one-map check of that cascade's light
-    camera); the verdict agrees when every cascade agrees. ``visibility`` is not handled yet."""
-    if kind != "shadow_map":
-        raise ParameterError("check --kind visibility does not handle cascaded shadow maps yet: check each "
-                             "cascade's map with --kind shadow_map, or the camera depth with --kind depth")
+    camera); the verdict agrees when every cascade agrees. (``visibility`` and ``depth`` on a
+    cascaded light need no special case: their buffer is the camera's image.)"""
     count, r = scene.light.cascades.count, scene.light.resolution
     if loaded is None:
         loaded = load_buffer(theirs_path, array=array, kind=kind, max_values=count * r * r * len(CHANNEL_NAMES))

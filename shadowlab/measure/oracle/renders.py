@@ -7,6 +7,7 @@ import warnings
 
 import numpy as np
 
+from ...core.cascaded import CascadedShadowMap
 from ...core.raster import rasterize
 from ...core.techniques import visibility
 
@@ -23,6 +24,8 @@ def shift_matrix(du: float, dv: float, width: int, height: int) -> np.ndarray:
 def shifted_shadow_map(scene, sm, du: float, dv: float):
     """The light's map rendered with its image moved by (du, dv) texels, looked up as usual:
     what a renderer with a half-texel viewport offset (D3D9-style pixel centres) stores."""
+    if isinstance(sm, CascadedShadowMap):  # every cascade moved by (du, dv) of its own texels
+        return dataclasses.replace(sm, maps=tuple(shifted_shadow_map(scene, m, du, dv) for m in sm.maps))
     r = sm.resolution
     proj = shift_matrix(du, dv, r, r) @ sm.light_proj
     tris = scene.triangles()
