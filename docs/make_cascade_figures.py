@@ -166,12 +166,14 @@ def cascade_boundaries(index, mesh_id):
     return masks.label_edges(index, valid=index >= 0) & ~masks.dilate(masks.label_edges(mesh_id), 1)
 
 
-def seam_crop(index, mesh_id, reference, half=(30, 60)):
-    """(row slice, col slice) around a place where a reference shadow edge crosses the
-    boundary between cascades 0 and 1 (the image centre if there is none)."""
+def seam_crop(index, mesh_id, reference, half=(40, 80)):
+    """(row slice, col slice) around a place where a reference shadow edge crosses a boundary
+    between cascades (the split lines run across the image: the edge must not be horizontal
+    there); the image centre if there is none."""
     h, w = index.shape
-    boundary = masks.dilate(cascade_boundaries(index, mesh_id) & (index <= 1), 2)
-    edges = masks.dilate(masks.shadow_boundary(reference, index >= 0), 2)
+    boundary = masks.dilate(cascade_boundaries(index, mesh_id) & (index <= 1), 2)  # cascades 0 | 1: the nearest
+    gy, gx = np.gradient(np.asarray(reference, dtype=np.float64))
+    edges = masks.dilate(masks.shadow_boundary(reference, index >= 0) & (np.abs(gx) > np.abs(gy)), 2)
     rows, cols = np.nonzero(boundary & edges)
     r, c = (int(np.median(rows)), int(np.median(cols))) if len(rows) else (h // 2, w // 2)
     r0, c0 = min(max(r - half[0], 0), max(h - 2 * half[0], 0)), min(max(c - half[1], 0), max(w - 2 * half[1], 0))
@@ -195,23 +197,26 @@ def exp_seams(cfg, out, numbers):
             m = b.measure(vis, ref, band)
             rows[str(blend)][tech] = {"seam_mae": m["mae"], "seam_edge_mae": m["edge_mae"], "pixels": m["pixels"]}
             if tech in ("bias", "pcf"):
-                shown.append((blend, tech, vis, b.refs[ref], b.index, b.gb.mesh_id))
+                # Surfaces turned away from the light are dark by n.l whatever their visibility: grey.
+                facing = b.common & (masks.n_dot_l(b.gb, b.sm) > 0.0)
+                shown.append((blend, tech, vis, b.refs[ref], b.index, b.gb.mesh_id, facing))
     numbers["seams"] = rows
     crop = seam_crop(shown[0][4], shown[0][5], shown[0][3])
     numbers["seam_crop"] = {"rows": [crop[0].start, crop[0].stop], "cols": [crop[1].start, crop[1].stop]}
     p = plt()
     fig, axes = p.subplots(len(BLENDS), 4, figsize=(13, 2.2 * len(BLENDS) + 0.6))
-    for k, (blend, tech, vis, ref, index, mesh_id) in enumerate(shown):
+    for k, (blend, tech, vis, ref, index, mesh_id, facing) in enumerate(shown):
         row, col = k // 2, 2 * (k % 2)
         bound = cascade_boundaries(index, mesh_id)[crop]
         axes[row, col].imshow(vis[crop], cmap="gray", vmin=0, vmax=1, interpolation="nearest")
         axes[row, col].imshow(np.ma.masked_where(~bound, bound), cmap="autumn", interpolation="nearest", alpha=0.8)
         axes[row, col].set_title(f"{tech}, blend {blend:g} (cascade boundary red)", fontsize=8)
-        axes[row, col + 1].imshow((vis - ref)[crop], cmap="coolwarm", vmin=-1, vmax=1, interpolation="nearest")
-        axes[row, col + 1].set_title(f"{tech} - reference, blend {blend:g}", fontsize=8)
+        axes[row, col + 1].imshow(np.where(facing, vis - ref, 0.0)[crop], cmap="coolwarm", vmin=-1, vmax=1,
+                                  interpolation="nearest")
+        axes[row, col + 1].set_title(f"{tech} - reference, blend {blend:g} (surfaces facing the light)", fontsize=8)
     for ax in axes.ravel():
         ax.set_axis_off()
-    fig.suptitle("A shadow edge crossing the boundary between cascades 0 and 1 (crop of the image)", fontsize=9)
+    fig.suptitle("A shadow edge crossing a boundary between cascades (crop of the image, rows %d-%d, columns %d-%d)" % (crop[0].start, crop[0].stop, crop[1].start, crop[1].stop), fontsize=9)
     fig.tight_layout()
     save_fig(fig, out / "seams.png")
 
