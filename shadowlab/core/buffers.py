@@ -39,8 +39,9 @@ OUTPUT_BYTES_PER_PIXEL = 4 + 12 + 3
 SHADE_BAND_ROWS = 64
 # Float64 scratch per pixel of one band of shading or encoding (directions, n.l, radiance...).
 SHADE_SCRATCH_PER_PIXEL = 112
-# Scratch per texel (all faces) of the techniques that prefilter the map (VSM, ESM).
-TECHNIQUE_BYTES_PER_TEXEL = {"vsm": 40, "esm": 32}
+# Scratch per texel (all faces) of the techniques that prefilter the map (VSM, ESM and the
+# moment family: float64 depth, the warped channels, the prefilter's copies).
+TECHNIQUE_BYTES_PER_TEXEL = {"vsm": 40, "esm": 32, "evsm2": 56, "evsm4": 88, "msm": 88}
 
 
 @dataclass

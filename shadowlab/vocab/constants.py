@@ -20,8 +20,17 @@ CUBE_FACE_NAMES = ("+X", "-X", "+Y", "-Y", "+Z", "-Z")
 # Technique groups. Hard techniques are judged against the one-ray (hard) reference, soft
 # ones against the area-light reference; biased ones take the depth-bias parameters.
 HARD_TECHNIQUES = ("hard", "bias", "second_depth")
-SOFT_TECHNIQUES = ("pcf", "pcss", "vsm", "esm")
+SOFT_TECHNIQUES = ("pcf", "pcss", "vsm", "esm", "evsm2", "evsm4", "msm")
+# Filterable techniques: a warped depth map prefiltered once, then fetched bilinearly (the
+# moment family of docs/moments.md).
+FILTERABLE_TECHNIQUES = ("vsm", "esm", "evsm2", "evsm4", "msm")
 BIASED_TECHNIQUES = ("hard", "bias", "pcf")
+
+# Depth formats of a shadow map (``light.depth_format``): how a GPU depth buffer stores window
+# depth. unorm<n> rounds d to k / (2^n - 1); float32_reversed stores 1 - d computed in reversed
+# form (near -> 1, far -> 0, compared with GL_GREATER; empty texels 0).
+DEPTH_FORMATS = ("float32", "unorm24", "unorm16", "float32_reversed")
+UNORM_BITS = {"unorm24": 24, "unorm16": 16}
 
 # Kernel codes of the depth-comparison kernel (hard, bias and every PCF kernel shape).
 KERNEL_CODES = {"single": 0, "box": 1, "poisson": 2, "vogel": 3, "bilinear": 4}

@@ -58,6 +58,25 @@ PATTERN_PARAMS = {
     "seed": Param(0, "-", "seed of the per-pixel rotation hash", lo=0, hi=MAX_SEED, integer=True),
 }
 
+# Prefilter of every filterable technique (vsm, esm and the moment family).
+FILTER_PARAMS = {
+    "blur": Param(5, "texels", "width of the separable prefilter (odd; 1 = none)", lo=1, hi=MAX_KERNEL_SIDE,
+                  integer=True, odd=True),
+    "filter": Param("box", "-", "prefilter shape", choices=("box", "gaussian")),
+}
+# EVSM warps t in [0, 1] to 2t - 1 in [-1, 1] and stores exp(c x), exp(2 c x): a map stored in
+# float32, as a GPU stores it, needs exp(2c) < 3.4e38, i.e. c < 44.
+MAX_EVSM_EXPONENT = 42.0
+EVSM_COMMON = {
+    **FILTER_PARAMS,
+    "positive_exponent": Param(40.0, "1 / warped depth", "c+ of the positive warp exp(c+ (2z - 1)); its second "
+                               "moment exp(2 c+) must fit float32", lo=0.0, lo_open=True, hi=MAX_EVSM_EXPONENT),
+    "min_variance": Param(1e-6, "normalised depth^2", "variance floor in depth units, carried into each warped "
+                          "space by the warp's slope: (dw/dz)^2 min_variance", lo=0.0, hi=MAX_WINDOW),
+    "light_bleed_reduction": Param(0.2, "-", "cut each Chebyshev tail: p' = clamp((p - a)/(1 - a))",
+                                   lo=0.0, hi=0.999),
+}
+
 TECHNIQUE_PARAMS = {
     "hard": {},
     "bias": dict(BIAS_PARAMS, constant_bias=Param(0.0005, "window depth", BIAS_PARAMS["constant_bias"].doc, lo=0.0,
@@ -117,6 +136,22 @@ TECHNIQUE_PARAMS = {
         "filter": Param("box", "-", "prefilter shape", choices=("box", "gaussian")),
         "exponent": Param(80.0, "1 / normalised depth", "ESM sharpness c in exp(-c (d - z))", lo=0.0, lo_open=True,
                           hi=200.0),
+    },
+    "evsm2": dict(EVSM_COMMON),
+    "evsm4": dict(EVSM_COMMON, negative_exponent=Param(
+        5.0, "1 / warped depth", "c- of the negative warp -exp(-c- (2z - 1)); its second moment exp(2 c-) must fit "
+        "float32", lo=0.0, lo_open=True, hi=MAX_EVSM_EXPONENT)),
+    "msm": {
+        "blur": FILTER_PARAMS["blur"],
+        "filter": FILTER_PARAMS["filter"],
+        "variant": Param("hamburger", "-", "'hamburger' (support on the real line) or 'hausdorff' (support in "
+                         "[-1, 1], a four-point solution where the three-point one leaves it)",
+                         choices=("hamburger", "hausdorff")),
+        "moment_bias": Param(3e-5, "-", "alpha: the moments are blended (1 - alpha) b + alpha (0, 0.63, 0, 0.63) "
+                             "towards a well-conditioned distribution (Peters & Klein 2015)", lo=0.0, lo_open=True,
+                             hi=0.5),
+        "depth_bias": Param(0.0, "normalised depth", "subtracted from the receiver's normalised depth before the "
+                            "moment test", lo=0.0, hi=MAX_WINDOW),
     },
 }
 

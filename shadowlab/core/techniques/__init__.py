@@ -2,7 +2,7 @@
 
 One module per family, each a Numba kernel over the whole G-buffer (rows in parallel)
 beside a thin wrapper: ``comparison`` (hard, bias, pcf), ``second_depth``, ``pcss`` and
-``filterable`` (vsm, esm); ``receiver`` holds the per-pixel steps they share. Kernels take
+``filterable`` (vsm, esm), ``moments`` (evsm2, evsm4, msm); ``receiver`` holds the per-pixel steps they share. Kernels take
 three records (the G-buffer's ``Surfaces``, the light's ``LightSpace``, the technique's
 settings) and the map arrays.
 
@@ -30,11 +30,12 @@ from ..buffers import TECHNIQUE_BYTES_PER_TEXEL, GBuffer, ShadowMap
 from ..memory import check_bytes
 from .comparison import bias, hard, pcf
 from .filterable import esm, vsm
+from .moments import evsm2, evsm4, msm
 from .pcss import pcss
 from .second_depth import second_depth
 
 TECHNIQUE_FUNCTIONS = {"hard": hard, "bias": bias, "second_depth": second_depth, "pcf": pcf, "pcss": pcss,
-                       "vsm": vsm, "esm": esm}
+                       "vsm": vsm, "esm": esm, "evsm2": evsm2, "evsm4": evsm4, "msm": msm}
 
 
 def _describe(a) -> str:

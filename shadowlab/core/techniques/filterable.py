@@ -105,6 +105,10 @@ def _bilinear(maps, light, face, u, v, channel):
     return _bilinear_across_faces(maps, light, face, iu, iv, fu, fv, channel)
 
 
+# The fetch every filterable kernel shares (the moment family's too).
+bilinear_fetch = _bilinear
+
+
 @njit(cache=True, parallel=True)
 def _filterable_kernel(surf, light, maps, settings, out):
     """VSM or ESM visibility of every pixel from the prefiltered (C, F, R, R) ``maps``."""
