@@ -20,6 +20,7 @@ from numba import njit, prange
 
 from ..vocab.constants import LIGHT_TYPES, MAX_SIDE
 from ..vocab.errors import ParameterError, show
+from .depthformat import check_depth_format, is_reversed, store_depth
 from .memory import RASTER_BYTES_PER_TRIANGLE, available_memory_bytes, check_bytes
 from .raster import TARGET_BYTES_PER_PIXEL, RasterResult, check_matrix, check_triangles, rasterize, rasterize_into
 from .scene import Scene
@@ -53,6 +54,9 @@ class ShadowMap:
     second_depth: window depth of the second-nearest surface, 1.0 where fewer than two.
     linear_depth: distance along the light's view axis (world units) of the nearest surface, +inf if none.
     light_view: (F, 4, 4) view_from_world of each face; light_proj: (4, 4) clip_from_view.
+    depth_format: how depth and second_depth are stored (shadowlab.core.depthformat): 'float32'
+    as above; 'unorm24'/'unorm16' quantised; 'float32_reversed' holds 1 - d (empty 0.0, compared
+    with GL_GREATER). linear_depth is then recovered from the stored depth.
     """
 
     depth: np.ndarray
@@ -71,11 +75,13 @@ class ShadowMap:
     mesh_names: tuple = ()
     mesh_watertight: tuple = ()
     scene_digest: str | None = None
+    depth_format: str = "float32"
 
     def __post_init__(self):
         if not isinstance(self.light_type, str) or self.light_type not in LIGHT_TYPES:
             raise ParameterError(f"ShadowMap.light_type must be one of {', '.join(LIGHT_TYPES)}, "
                                  f"got {show(self.light_type)}")
+        check_depth_format(self.depth_format)
 
     @cached_property
     def open_casters(self) -> tuple:
@@ -90,8 +96,12 @@ class ShadowMap:
                 tid.dtype.kind not in "iu" or tid.shape != np.shape(self.second_depth):
             raise ParameterError("ShadowMap.triangle_id, triangle_mesh_id, mesh_names and mesh_watertight do "
                                  "not describe the same meshes")
+        second = self.second_depth
+        if is_reversed(self.depth_format):
+            # Reversed-Z stores an empty second depth as 0: the kernel below asks "< 1.0".
+            second = np.where(np.asarray(second) > 0.0, 0.0, 1.0)
         casters, bad = _caster_meshes(np.ascontiguousarray(tid, dtype=np.int64),
-                                      np.ascontiguousarray(self.second_depth, dtype=np.float32),
+                                      np.ascontiguousarray(second, dtype=np.float32),
                                       mesh_of.astype(np.int64), len(names))
         if bad:
             raise ParameterError(f"ShadowMap.triangle_id or triangle_mesh_id is out of range of its "
@@ -196,8 +206,10 @@ def render_shadow_map(scene: Scene) -> ShadowMap:
     for face, view in enumerate(views):
         rasterize_into(tris, check_matrix("the light's view_from_world", view), proj,
                        RasterResult(*(a[face] for a in maps)))
+    depth, second_depth, linear_depth = store_depth(maps.depth, maps.second_depth, maps.linear_depth,
+                                                    maps.triangle_id, proj, light.depth_format)
     return ShadowMap(
-        depth=maps.depth, second_depth=maps.second_depth, linear_depth=maps.linear_depth,
+        depth=depth, second_depth=second_depth, linear_depth=linear_depth, depth_format=light.depth_format,
         triangle_id=maps.triangle_id,
         light_view=views, light_proj=proj, light_type=light.type, near=light.near, far=light.far,
         position=np.asarray(light.position, dtype=np.float64), size=light.size,

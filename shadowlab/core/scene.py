@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..vocab.constants import (LIGHT_TYPES, MAX_ANGLE_DEG, MAX_COORDINATE, MAX_SCALE, MAX_SIDE, MAX_TRIANGLES,
-                               MAX_DEPTH_RATIO, MIN_FOV_DEG, MIN_HALF_EXTENT)
+from ..vocab.constants import (DEPTH_FORMATS, LIGHT_TYPES, MAX_ANGLE_DEG, MAX_COORDINATE, MAX_DEPTH_RATIO, MAX_SCALE,
+                               MAX_SIDE, MAX_TRIANGLES, MIN_FOV_DEG, MIN_HALF_EXTENT)
 from ..vocab.errors import ParameterError, SceneError, closest, escape, show
 from ..vocab.params import check_params, check_scene_params
 from ..vocab.transforms import cube_face_views, look_at, look_at_basis, ortho, perspective
@@ -71,6 +71,8 @@ class Light:
         camera's right and up axes) or diameter of a spherical light (point); 0 = point.
     angular_size_deg: directional only: angular width of the square light (0 = one direction).
     resolution: shadow-map side in texels (each cube face for point lights).
+    depth_format: how the map's depth buffer stores window depth (DEPTH_FORMATS: 'float32',
+        'unorm24', 'unorm16', 'float32_reversed'; see shadowlab.core.depthformat).
     """
 
     type: str
@@ -85,6 +87,7 @@ class Light:
     size: float = 0.0
     angular_size_deg: float = 0.0
     intensity: float = 1.0
+    depth_format: str = "float32"
 
     def __post_init__(self):
         where = Where(None, ("light",))
@@ -234,17 +237,21 @@ def describe_light(light: Light) -> dict:
         out.update(half_extent=light.half_extent, angular_size_deg=light.angular_size_deg)
     else:
         out["size"] = light.size
+    if light.depth_format != "float32":
+        # Only when set: the default keeps every scene digest as it was.
+        out["depth_format"] = light.depth_format
     return out
 
 
 CAMERA_KEYS = ("eye", "target", "up", "fov_y_deg", "width", "height", "near", "far")
 LIGHT_KEYS = ("type", "position", "target", "up", "fov_y_deg", "half_extent", "near", "far",
-              "resolution", "size", "angular_size_deg", "intensity")
+              "resolution", "size", "angular_size_deg", "intensity", "depth_format")
 LIGHT_KEYS_BY_TYPE = {
-    "spot": ("type", "position", "target", "up", "fov_y_deg", "near", "far", "resolution", "size", "intensity"),
+    "spot": ("type", "position", "target", "up", "fov_y_deg", "near", "far", "resolution", "size", "intensity",
+             "depth_format"),
     "directional": ("type", "position", "target", "up", "half_extent", "near", "far", "resolution",
-                    "angular_size_deg", "intensity"),
-    "point": ("type", "position", "near", "far", "resolution", "size", "intensity"),
+                    "angular_size_deg", "intensity", "depth_format"),
+    "point": ("type", "position", "near", "far", "resolution", "size", "intensity", "depth_format"),
 }
 MESH_KEYS = ("path", "primitive", "size", "extents", "radius", "subdivisions", "transform", "albedo",
              "smooth", "name")
@@ -319,6 +326,14 @@ def _check_light_type(kind, where):
                               f"choose one of {', '.join(LIGHT_TYPES)}")
 
 
+def _depth_format(obj, where) -> str:
+    value = obj.get("depth_format", "float32")
+    if not isinstance(value, str) or value not in DEPTH_FORMATS:
+        (where / "depth_format").fail(f"unknown depth format {show(value)}{closest(value, DEPTH_FORMATS)}; "
+                                      f"choose one of {', '.join(DEPTH_FORMATS)}")
+    return value
+
+
 def read_light(obj, where) -> dict:
     """The checked keyword arguments of a Light from a scene document's ``light`` table."""
     check_keys(obj, LIGHT_KEYS, ("type", "position"), where)
@@ -333,7 +348,8 @@ def read_light(obj, where) -> dict:
     far = number(obj, "far", where, default=50.0, lo=near, lo_open=True, hi=MAX_COORDINATE)
     kwargs = dict(type=kind, position=position, near=near, far=far,
                   resolution=number(obj, "resolution", where, default=2048, lo=1, hi=MAX_SIDE, integer=True),
-                  intensity=number(obj, "intensity", where, default=1.0, lo=0, hi=MAX_COORDINATE))
+                  intensity=number(obj, "intensity", where, default=1.0, lo=0, hi=MAX_COORDINATE),
+                  depth_format=_depth_format(obj, where))
     if kind != "point":
         target = vector(obj, "target", where)
         up = vector(obj, "up", where, default=[0.0, 1.0, 0.0])

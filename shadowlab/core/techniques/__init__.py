@@ -27,6 +27,7 @@ from ...vocab.errors import ParameterError, show
 from ...vocab.params import check_params
 from ...vocab.transforms import cube_face_views
 from ..buffers import TECHNIQUE_BYTES_PER_TEXEL, GBuffer, ShadowMap
+from ..depthformat import check_depth_format
 from ..memory import check_bytes
 from .comparison import bias, hard, pcf
 from .filterable import esm, vsm
@@ -192,6 +193,10 @@ def check_buffers(gb, sm):
     if sm.light_type == "point" and not np.allclose(views, cube_face_views(position), rtol=1e-9, atol=1e-9):
         raise ParameterError("ShadowMap.light_view of a point light must be the six cube-face views of its position "
                              "(GL order +X -X +Y -Y +Z -Z)")
+    try:
+        check_depth_format(sm.depth_format)
+    except ParameterError as exc:
+        raise ParameterError(f"ShadowMap.depth_format: {exc}") from None
     _real(sm.size, "ShadowMap.size", lo=0.0, hi=MAX_COORDINATE)
     _real(sm.angular_size_deg, "ShadowMap.angular_size_deg", lo=0.0, hi=90.0)
     sm = _contiguous(sm, ("depth", "second_depth", "linear_depth"))

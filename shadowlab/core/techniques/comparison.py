@@ -1,6 +1,7 @@
 """Depth-comparison techniques: hard, bias and percentage-closer filtering, in one kernel.
 
-A receiver is lit at a tap when ``receiver_depth - bias <= stored_depth`` (window depth).
+A receiver is lit at a tap when ``receiver_depth - bias <= stored_depth`` (window depth; for a
+reversed-Z map, ``(1 - receiver_depth) + bias >= stored_depth``, GL_GREATER, see ``depth_test``).
 ``hard`` is one comparison without bias; ``bias`` adds constant, slope-scaled and
 normal-offset bias; ``pcf`` averages comparisons over a box, disk or 2 x 2 bilinear kernel,
 optionally against the receiver's tangent plane (receiver-plane depth bias).
@@ -16,23 +17,26 @@ from numba import njit, prange
 from ...vocab.constants import KERNEL_CODES
 from ...vocab.patterns import pixel_hash, poisson_disk, vogel_disk
 from ..lightspace import light_space, receiver_depth_at_tap, resolve_texel
-from .receiver import (BiasSettings, bilinear_blend, bilinear_footprint, plane_gradient, receiver_at,
+from ..depthformat import is_reversed
+from .receiver import (BiasSettings, bilinear_blend, bilinear_footprint, depth_test, plane_gradient, receiver_at,
                        receiver_bias, surfaces)
 
 
 class ComparisonSettings(NamedTuple):
     """kernel: a KERNEL_CODES value; size: box side (odd); rotate/seed: per-pixel rotation of
-    disk taps; use_plane: compare with the receiver's tangent plane."""
+    disk taps; use_plane: compare with the receiver's tangent plane; reversed_z: the map holds
+    reversed-Z depth (compare with GL_GREATER)."""
 
     kernel: int
     size: int
     rotate: bool
     seed: int
     use_plane: bool
+    reversed_z: bool
 
 
 @njit(cache=True)
-def _compare_off_face(depth_map, light, r, u, v, bias, use_plane):
+def _compare_off_face(depth_map, light, r, u, v, bias, use_plane, reversed_z):
     """``_compare`` for a tap off the receiver's face: lit off a spot/directional map, the
     neighbouring face of a cube map (with the receiver's depth in that face)."""
     tap_face, row, col, ok = resolve_texel(light, r.face, u, v)
@@ -41,11 +45,11 @@ def _compare_off_face(depth_map, light, r, u, v, bias, use_plane):
     d = receiver_depth_at_tap(light, r.face, u, v, tap_face, r.q, r.n, use_plane, False)
     if d != d:  # NaN: not comparable in that face
         return 1.0
-    return 1.0 if min(d, 1.0) - bias <= depth_map[tap_face, row, col] else 0.0
+    return 1.0 if depth_test(min(d, 1.0), bias, depth_map[tap_face, row, col], reversed_z) else 0.0
 
 
 @njit(cache=True, inline="always")
-def _compare(depth_map, light, r, u, v, bias, use_plane, ddu, ddv):
+def _compare(depth_map, light, r, u, v, bias, use_plane, ddu, ddv, reversed_z):
     """1.0 if receiver ``r`` is lit at map position (u, v), judged by the texel there.
 
     With ``use_plane`` the receiver's depth at the tap follows its tangent plane: window depth
@@ -57,12 +61,12 @@ def _compare(depth_map, light, r, u, v, bias, use_plane, ddu, ddv):
         # texels (depth 1.0): the receiver's depth at a tap is at most 1.
         d = min(r.depth + (math.floor(u) + 0.5 - r.u) * ddu + (math.floor(v) + 0.5 - r.v) * ddv, 1.0) \
             if use_plane else r.depth
-        return 1.0 if d - bias <= depth_map[r.face, int(v), int(u)] else 0.0
-    return _compare_off_face(depth_map, light, r, u, v, bias, use_plane)
+        return 1.0 if depth_test(d, bias, depth_map[r.face, int(v), int(u)], reversed_z) else 0.0
+    return _compare_off_face(depth_map, light, r, u, v, bias, use_plane, reversed_z)
 
 
 @njit(cache=True, inline="always")
-def _box(depth_map, light, r, bias, use_plane, ddu, ddv, half):
+def _box(depth_map, light, r, bias, use_plane, ddu, ddv, half, reversed_z):
     """Mean of the (2 half + 1)^2 comparisons centred on the receiver's texel (the lecture's PCF)."""
     cu = math.floor(r.u) + 0.5
     cv = math.floor(r.v) + 0.5
@@ -76,11 +80,11 @@ def _box(depth_map, light, r, bias, use_plane, ddu, ddv, half):
             dv_term = (cv + j - r.v) * ddv if use_plane else 0.0
             for i in range(-half, half + 1):
                 dt = min(r.depth + (cu + i - r.u) * ddu + dv_term, 1.0) if use_plane else r.depth
-                acc += 1.0 if dt - bias <= depth_map[r.face, iv + j, iu + i] else 0.0
+                acc += 1.0 if depth_test(dt, bias, depth_map[r.face, iv + j, iu + i], reversed_z) else 0.0
     else:
         for j in range(-half, half + 1):
             for i in range(-half, half + 1):
-                acc += _compare(depth_map, light, r, cu + i, cv + j, bias, use_plane, ddu, ddv)
+                acc += _compare(depth_map, light, r, cu + i, cv + j, bias, use_plane, ddu, ddv, reversed_z)
     side = 2 * half + 1
     return acc / (side * side)
 
@@ -90,6 +94,7 @@ def _comparison_kernel(surf, light, depth_map, taps, settings, bias_settings, ou
     """Visibility of every pixel by depth comparisons (ComparisonSettings, BiasSettings) into ``out``."""
     height, width = surf.mask.shape
     use_plane = settings.use_plane
+    rz = settings.reversed_z
     for row in prange(height):
         for col in range(width):
             r = receiver_at(surf, light, row, col, bias_settings.normal_offset)
@@ -101,16 +106,16 @@ def _comparison_kernel(surf, light, depth_map, taps, settings, bias_settings, ou
             if use_plane:
                 ddu, ddv = plane_gradient(light, r, False)
             if settings.kernel == 0:
-                vis = _compare(depth_map, light, r, r.u, r.v, bias, use_plane, ddu, ddv)
+                vis = _compare(depth_map, light, r, r.u, r.v, bias, use_plane, ddu, ddv, rz)
             elif settings.kernel == 1:
-                vis = _box(depth_map, light, r, bias, use_plane, ddu, ddv, (settings.size - 1) // 2)
+                vis = _box(depth_map, light, r, bias, use_plane, ddu, ddv, (settings.size - 1) // 2, rz)
             elif settings.kernel == 4:
                 # GPU hardware PCF: the four nearest texel centres, bilinearly weighted.
                 iu, iv, fu, fv = bilinear_footprint(r.u, r.v)
-                vis = bilinear_blend(_compare(depth_map, light, r, iu + 0.5, iv + 0.5, bias, use_plane, ddu, ddv),
-                                     _compare(depth_map, light, r, iu + 1.5, iv + 0.5, bias, use_plane, ddu, ddv),
-                                     _compare(depth_map, light, r, iu + 0.5, iv + 1.5, bias, use_plane, ddu, ddv),
-                                     _compare(depth_map, light, r, iu + 1.5, iv + 1.5, bias, use_plane, ddu, ddv),
+                vis = bilinear_blend(_compare(depth_map, light, r, iu + 0.5, iv + 0.5, bias, use_plane, ddu, ddv, rz),
+                                     _compare(depth_map, light, r, iu + 1.5, iv + 0.5, bias, use_plane, ddu, ddv, rz),
+                                     _compare(depth_map, light, r, iu + 0.5, iv + 1.5, bias, use_plane, ddu, ddv, rz),
+                                     _compare(depth_map, light, r, iu + 1.5, iv + 1.5, bias, use_plane, ddu, ddv, rz),
                                      fu, fv)
             else:
                 angle = 2.0 * math.pi * pixel_hash(row, col, settings.seed) if settings.rotate else 0.0
@@ -119,7 +124,7 @@ def _comparison_kernel(surf, light, depth_map, taps, settings, bias_settings, ou
                 for k in range(taps.shape[0]):
                     tu = taps[k, 0] * ca - taps[k, 1] * sa
                     tv = taps[k, 0] * sa + taps[k, 1] * ca
-                    acc += _compare(depth_map, light, r, r.u + tu, r.v + tv, bias, use_plane, ddu, ddv)
+                    acc += _compare(depth_map, light, r, r.u + tu, r.v + tv, bias, use_plane, ddu, ddv, rz)
                 vis = acc / taps.shape[0]
             out[row, col] = vis
 
@@ -133,7 +138,8 @@ def comparison_visibility(gb, sm, kernel="single", size=1, taps=None, rotate=Fal
     taps = np.zeros((1, 2)) if taps is None else np.ascontiguousarray(taps, dtype=np.float64)
     bias = BiasSettings(float(constant_bias), float(slope_bias), slope_mode == "tan", float(max_bias),
                         float(normal_offset))
-    settings = ComparisonSettings(KERNEL_CODES[kernel], int(size), bool(rotate), int(seed), bool(receiver_plane))
+    settings = ComparisonSettings(KERNEL_CODES[kernel], int(size), bool(rotate), int(seed), bool(receiver_plane),
+                                  is_reversed(sm.depth_format))
     _comparison_kernel(surfaces(gb), light_space(sm), sm.depth, taps, settings, bias, out)
     return out
 

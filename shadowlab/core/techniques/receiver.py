@@ -93,6 +93,16 @@ def slope_bias(cos_theta, bias):
 
 
 @njit(cache=True, inline="always")
+def depth_test(d, bias, stored, reversed_z):
+    """The shadow test of receiver window depth ``d`` against a map texel: GL_LESS on forward
+    depth (lit iff d - bias <= stored), GL_GREATER on reversed-Z depth (lit iff
+    (1 - d) + bias >= stored; the receiver's 1 - d is exact enough in float64)."""
+    if reversed_z:
+        return (1.0 - d) + bias >= stored
+    return d - bias <= stored
+
+
+@njit(cache=True, inline="always")
 def receiver_bias(light, r, bias):
     """The slope-scaled bias of receiver ``r`` (window depth)."""
     lx, ly, lz = light_direction(light, r.p)

@@ -9,12 +9,14 @@ from numba import njit, prange
 
 from ...vocab.params import ShadowlabWarning
 from ..lightspace import light_space, locate_texel
-from .receiver import receiver_at, surfaces
+from ..depthformat import is_reversed
+from .receiver import depth_test, receiver_at, surfaces
 
 
 @njit(cache=True, parallel=True)
-def _second_depth_kernel(surf, light, depth_map, second_map, midpoint, constant, out):
-    """Visibility against (first + second) / 2 (``midpoint``) or the second depth, minus ``constant``."""
+def _second_depth_kernel(surf, light, depth_map, second_map, midpoint, constant, reversed_z, out):
+    """Visibility against (first + second) / 2 (``midpoint``) or the second depth, minus ``constant``
+    (the midpoint of reversed depths is the reversed midpoint: the same test, GL_GREATER)."""
     height, width = surf.mask.shape
     for row in prange(height):
         for col in range(width):
@@ -26,7 +28,7 @@ def _second_depth_kernel(surf, light, depth_map, second_map, midpoint, constant,
             first = np.float64(depth_map[face, t_row, t_col])
             second = np.float64(second_map[face, t_row, t_col])
             threshold = 0.5 * (first + second) if midpoint else second
-            out[row, col] = 1.0 if r.depth - constant <= threshold else 0.0
+            out[row, col] = 1.0 if depth_test(r.depth, constant, threshold, reversed_z) else 0.0
 
 
 def second_depth(gb, sm, variant, constant_bias):
@@ -37,5 +39,5 @@ def second_depth(gb, sm, variant, constant_bias):
                       f"or acne on them", ShadowlabWarning, stacklevel=3)
     out = np.empty(gb.mask.shape, dtype=np.float32)
     _second_depth_kernel(surfaces(gb), light_space(sm), sm.depth, sm.second_depth, variant == "midpoint",
-                         float(constant_bias), out)
+                         float(constant_bias), is_reversed(sm.depth_format), out)
     return out
