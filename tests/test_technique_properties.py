@@ -149,7 +149,8 @@ def technique_params(technique):
 
 
 def test_every_technique_has_a_property_case():
-    assert set(TECHNIQUES) == {"hard", "bias", "second_depth", "pcf", "pcss", "vsm", "esm", "evsm2", "evsm4", "msm"}, \
+    assert set(TECHNIQUES) == {"hard", "bias", "second_depth", "pcf", "pcss", "vsm", "esm", "evsm2", "evsm4",
+                               "msm"}, \
         "a technique was added or renamed: check these properties cover it"
 
 
