@@ -5,7 +5,8 @@ back through the projection; reversed-Z stores 1 - d with float32 relative preci
 plane (against the exact float64 depth of a plane, ray by ray), where forward float32 does not.
 Invariants: every technique gives the forward result under reversed-Z and unorm24 wherever the
 depth differences are well above the format's precision; the hard test on a unorm map is the
-naive test on the stored values. Bad input: unknown formats.
+naive test on the stored values. Peer: llvmpipe's GL_DEPTH_COMPONENT16/24 textures hold the
+same steps. Bad input: unknown formats.
 """
 from __future__ import annotations
 
@@ -24,9 +25,9 @@ from shadowlab.core.depthformat import linear_from_window, quantize_unorm, windo
 from shadowlab.vocab.errors import ParameterError, SceneError
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
-SPOT_DOWN = {
+SPOT_TILTED = {
     "camera": {"eye": [6.0, 9.0, 8.0], "target": [0, 0.5, 0], "width": 64, "height": 48},
-    "light": {"type": "spot", "position": [0.5, 20.0, 0.3], "target": [0.5, 0.0, 0.3], "up": [0, 0, -1],
+    "light": {"type": "spot", "position": [0.5, 20.0, 0.3], "target": [5.5, 0.0, 0.3], "up": [0, 0, -1],
               "fov_y_deg": 60, "near": 0.5, "far": 50.0, "resolution": 64},
     "meshes": [{"name": "floor", "primitive": "plane", "size": 40},
                {"name": "box", "primitive": "box", "extents": [2, 2, 2], "transform": {"translate": [0, 1, 0]}}],
@@ -63,7 +64,7 @@ def test_unorm_quantisation_steps_closed_form(bits):
 
 @pytest.mark.parametrize("kind", ["spot", "directional"])
 def test_unorm16_map_is_on_the_lattice_and_its_linear_depth_is_read_back(kind):
-    doc = SPOT_DOWN if kind == "spot" else with_format(SPOT_DOWN, "float32", type="directional", half_extent=12.0)
+    doc = SPOT_TILTED if kind == "spot" else with_format(SPOT_TILTED, "float32", type="directional", half_extent=12.0)
     if kind == "directional":
         del doc["light"]["fov_y_deg"]
     _, _, sm32 = render(doc)
@@ -121,7 +122,7 @@ def test_reversed_z_has_float32_relative_precision_near_the_far_plane():
     """Against the exact float64 depth of the floor, ray by ray: the reversed map is within a few
     float32 ulps of 1 - d (relative precision), the forward map's 1 - d is not (its float32 step
     near d = 1 is 6e-8 absolute, dozens of ulps of the small reversed value)."""
-    doc = copy.deepcopy(SPOT_DOWN)
+    doc = copy.deepcopy(SPOT_TILTED)
     doc["meshes"] = doc["meshes"][:1]
     _, _, fwd = render(doc)
     _, _, rev = render(with_format(doc, "float32_reversed"))
@@ -137,11 +138,11 @@ def test_reversed_z_has_float32_relative_precision_near_the_far_plane():
 
 
 def test_reversed_z_empty_texels_are_zero_and_near_is_one():
-    _, _, rev = render(with_format(SPOT_DOWN, "float32_reversed", fov_y_deg=120))
+    _, _, rev = render(with_format(SPOT_TILTED, "float32_reversed", fov_y_deg=120))
     empty = rev.triangle_id < 0
     assert empty.any() and np.all(rev.depth[empty] == 0.0) and np.all(rev.second_depth[empty] == 0.0)
     assert np.all(np.isinf(rev.linear_depth[empty]))
-    _, _, fwd = render(with_format(SPOT_DOWN, "float32", fov_y_deg=120))
+    _, _, fwd = render(with_format(SPOT_TILTED, "float32", fov_y_deg=120))
     covered = ~empty
     np.testing.assert_allclose(rev.depth[covered], 1.0 - fwd.depth[covered], atol=1.2e-7)
     np.testing.assert_allclose(rev.linear_depth[covered], fwd.linear_depth[covered], rtol=3e-6)
@@ -205,21 +206,21 @@ def test_hard_test_on_a_unorm16_map_is_the_naive_test_on_the_stored_values(demo_
 
 
 def test_default_format_keeps_the_scene_digest():
-    plain = sl.scene_from_dict(SPOT_DOWN)
-    explicit = sl.scene_from_dict(with_format(SPOT_DOWN, "float32"))
+    plain = sl.scene_from_dict(SPOT_TILTED)
+    explicit = sl.scene_from_dict(with_format(SPOT_TILTED, "float32"))
     assert plain.digest == explicit.digest and plain.light.depth_format == "float32"
-    assert sl.scene_from_dict(with_format(SPOT_DOWN, "unorm16")).digest != plain.digest
+    assert sl.scene_from_dict(with_format(SPOT_TILTED, "unorm16")).digest != plain.digest
 
 
 @pytest.mark.parametrize("value", ["unorm32", "Float32", 24, None])
 def test_unknown_depth_format_is_one_line_naming_it(value, tmp_path, capsys):
     with pytest.raises(SceneError) as info:
-        sl.scene_from_dict(with_format(SPOT_DOWN, value))
+        sl.scene_from_dict(with_format(SPOT_TILTED, value))
     message = str(info.value)
     assert "light.depth_format" in message and "unknown depth format" in message and "\n" not in message
     assert "float32, unorm24, unorm16, float32_reversed" in message
     scene = tmp_path / "scene.json"
-    scene.write_text(json.dumps(with_format(SPOT_DOWN, value)))
+    scene.write_text(json.dumps(with_format(SPOT_TILTED, value)))
     assert cli.main(["render", str(scene), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "light.depth_format" in err, err
@@ -227,9 +228,46 @@ def test_unknown_depth_format_is_one_line_naming_it(value, tmp_path, capsys):
 
 
 def test_shadow_map_with_an_unknown_format_is_refused():
-    _, gb, sm = render(SPOT_DOWN)
+    _, gb, sm = render(SPOT_TILTED)
     with pytest.raises(ParameterError, match="unknown depth format 'unorm8'"):
         dataclasses.replace(sm, depth_format="unorm8")
     object.__setattr__(sm, "depth_format", "unorm8")
     with pytest.raises(ParameterError, match="ShadowMap.depth_format: unknown depth format"):
         sl.visibility(gb, sm, "hard")
+
+
+# ---------------------------------------------------------------------------------------
+# the GL peer: llvmpipe's own GL_DEPTH_COMPONENT16 / 24 textures
+
+
+@pytest.mark.gl
+@pytest.mark.parametrize("fmt, bits", [("unorm16", 16), ("unorm24", 24)])
+def test_unorm_maps_match_llvmpipe_depth_component_textures(fmt, bits):
+    """llvmpipe rasterizes into a real GL_DEPTH_COMPONENT16/24 texture and converts it back to
+    float on read; our stored map must be on the same lattice texel by texel. Measured on this
+    tilted spot light (256^2): 16 bits, 99.6 % of covered texels on the same step and the rest one
+    step off (float32 rounding at a step boundary; quantising with floor instead of round gives
+    51 %); 24 bits, whose step (6e-8) is float32's spacing near d = 1, 79 % and at most one step."""
+    from shadowlab.peers.llvmpipe import GLPeer
+    from shadowlab.peers.llvmpipe_shadows import GLShadowRenderer
+
+    doc = with_format(SPOT_TILTED, fmt, resolution=256)
+    scene, _, sm = render(doc)
+    light = scene.light
+    with GLPeer() as peer:
+        gl = GLShadowRenderer(peer)
+        geom = gl.upload(scene.triangles())
+        try:
+            depth = gl.render_shadow_map(geom, light.view_from_world, light.clip_from_view, light.resolution,
+                                         depth_format=fmt)
+        finally:
+            geom.release()
+            gl.release()
+    steps = 2 ** bits - 1
+    covered = sm.triangle_id[0] >= 0
+    assert np.array_equal(depth < 1.0, sm.depth[0] < 1.0)
+    k_gl = np.rint(depth.astype(np.float64) * steps)
+    k_ours = np.rint(sm.depth[0].astype(np.float64) * steps)
+    np.testing.assert_allclose(depth.astype(np.float64) * steps, k_gl, atol=1e-3 if bits == 24 else 1e-6)
+    assert np.abs(k_gl - k_ours)[covered].max() <= 1
+    assert np.mean(k_gl[covered] == k_ours[covered]) >= (0.97 if bits == 16 else 0.6)

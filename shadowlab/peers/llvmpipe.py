@@ -62,6 +62,11 @@ _GL_TEXTURE_2D = 0x0DE1
 _GL_DEPTH_COMPONENT = 0x1902
 _GL_DEPTH_COMPONENT32F = 0x8CAC
 _GL_FLOAT = 0x1406
+_GL_UNSIGNED_INT = 0x1405
+_GL_UNSIGNED_SHORT = 0x1403
+_GL_UNSIGNED_NORMALIZED = 0x8C17
+_GL_DEPTH_COMPONENT16 = 0x81A5
+_GL_DEPTH_COMPONENT24 = 0x81A6
 _GL_TEXTURE_DEPTH_SIZE = 0x884A
 _GL_TEXTURE_DEPTH_TYPE = 0x8C16
 _GL_COLOR = 0x1800
@@ -69,6 +74,10 @@ _GL_NO_ERROR = 0
 _MAX_ERRORS_DRAINED = 64  # glGetError may queue one flag per error type
 
 _DEPTH_BITS_FLOAT32 = 32
+# Depth texture storage per shadowlab depth format: (internal format, pixel type, bits, GL type).
+_DEPTH_STORAGE = {"float32": (_GL_DEPTH_COMPONENT32F, _GL_FLOAT, _DEPTH_BITS_FLOAT32, _GL_FLOAT),
+                  "unorm24": (_GL_DEPTH_COMPONENT24, _GL_UNSIGNED_INT, 24, _GL_UNSIGNED_NORMALIZED),
+                  "unorm16": (_GL_DEPTH_COMPONENT16, _GL_UNSIGNED_SHORT, 16, _GL_UNSIGNED_NORMALIZED)}
 _EMPTY_TRIANGLE_ID = -1
 
 # Colour attachment indices of the g-buffer framebuffer.
@@ -304,14 +313,22 @@ class GLPeer:
         allocates GL_DEPTH_COMPONENT24, so its storage is re-specified via
         glTexImage2D, then verified to be 32-bit float.
         """
+        return self.depth_texture(width, height, "float32")
+
+    def depth_texture(self, width: int, height: int, depth_format: str = "float32"):
+        """A depth texture of GL_DEPTH_COMPONENT32F, 24 or 16 storage (``depth_format`` 'float32',
+        'unorm24' or 'unorm16'), re-specified via glTexImage2D and verified (bits and type)."""
+        if depth_format not in _DEPTH_STORAGE:
+            raise ValueError(f"the GL peer stores depth as {', '.join(_DEPTH_STORAGE)}, not {depth_format!r}")
+        internal, pixel_type, want_bits, want_type = _DEPTH_STORAGE[depth_format]
         gl = self._gl
         self.drain_gl_errors()
         tex = self.ctx.depth_texture((width, height))
         try:
             tex.compare_func = ""  # plain depth values, no shadow compare
             gl.glBindTexture(_GL_TEXTURE_2D, tex.glo)
-            gl.glTexImage2D(_GL_TEXTURE_2D, 0, _GL_DEPTH_COMPONENT32F,
-                            width, height, 0, _GL_DEPTH_COMPONENT, _GL_FLOAT,
+            gl.glTexImage2D(_GL_TEXTURE_2D, 0, internal,
+                            width, height, 0, _GL_DEPTH_COMPONENT, pixel_type,
                             None)
             bits, kind = ctypes.c_int(0), ctypes.c_int(0)
             gl.glGetTexLevelParameteriv(_GL_TEXTURE_2D, 0,
@@ -322,10 +339,10 @@ class GLPeer:
                                         ctypes.byref(kind))
             gl.glBindTexture(_GL_TEXTURE_2D, 0)
             err = gl.glGetError()
-            if (err != _GL_NO_ERROR or bits.value != _DEPTH_BITS_FLOAT32
-                    or kind.value != _GL_FLOAT):
+            if (err != _GL_NO_ERROR or bits.value != want_bits
+                    or kind.value != want_type):
                 raise RuntimeError(
-                    "could not allocate a 32-bit float depth texture "
+                    f"could not allocate a {depth_format} depth texture "
                     f"(glError=0x{err:x}, depth bits={bits.value}, "
                     f"type=0x{kind.value:x})")
         except BaseException:

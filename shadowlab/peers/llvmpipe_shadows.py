@@ -164,8 +164,9 @@ class GLShadowRenderer:
 
     # ------------------------------------------------------------------ light pass
     def light_pass(self, handle_or_triangles, light_view, light_proj, resolution: int, light=None,
-                   timings: dict | None = None) -> GLShadowMap:
-        """Render the light's depth (DEPTH32F) and linear depth (R32F) textures.
+                   timings: dict | None = None, depth_format: str = "float32") -> GLShadowMap:
+        """Render the light's depth (DEPTH32F; DEPTH24 / DEPTH16 for ``depth_format`` 'unorm24' /
+        'unorm16') and linear depth (R32F) textures.
 
         ``timings['light_s']``: seconds of the draw between two ``ctx.finish()``.
         The caller releases the returned :class:`GLShadowMap`.
@@ -180,7 +181,7 @@ class GLShadowRenderer:
         transients = []
         depth_tex = linear_tex = None
         try:
-            depth_tex = peer.depth_texture_f32(res, res)
+            depth_tex = peer.depth_texture(res, res, depth_format)
             depth_tex.filter = (ctx.NEAREST, ctx.NEAREST)
             linear_tex = self._float_texture((res, res), 1)
             fbo = ctx.framebuffer(color_attachments=[linear_tex], depth_attachment=depth_tex)
@@ -247,9 +248,11 @@ class GLShadowRenderer:
             timings["light_reduce_s"] = total
 
     def render_shadow_map(self, handle_or_triangles, light_view, light_proj, resolution: int,
-                          timings: dict | None = None, light=None) -> np.ndarray:
-        """The light pass read back: (R, R) float32 window depth, 1.0 empty, row 0 at the top."""
-        sm = self.light_pass(handle_or_triangles, light_view, light_proj, resolution, light=light, timings=timings)
+                          timings: dict | None = None, light=None, depth_format: str = "float32") -> np.ndarray:
+        """The light pass read back: (R, R) float32 window depth, 1.0 empty, row 0 at the top
+        (a unorm ``depth_format`` is read back as GL converts it: k / (2^n - 1) in float32)."""
+        sm = self.light_pass(handle_or_triangles, light_view, light_proj, resolution, light=light, timings=timings,
+                             depth_format=depth_format)
         try:
             return read_texture(sm.depth_tex, np.float32, 1, sm.resolution, sm.resolution)
         finally:
