@@ -15,7 +15,11 @@ import shlex
 import sys
 from pathlib import Path
 
+import numpy as np
+
+import shadowlab as sl
 from shadowlab import cli
+from shadowlab.measure.masks import DARK_THRESHOLD, dilate, valid_pixels
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZE, SAMPLES = "1280x720", "256"
@@ -24,6 +28,10 @@ LEAK_RUNS = ["--techniques", "vsm,evsm2,evsm4,msm,pcf",
              "--sweep", "evsm4.light_bleed_reduction=0,0.4", "--sweep", "msm.variant=hausdorff",
              "--sweep", "msm.moment_bias=0.0003,0.003", "--sweep", "vsm.blur=9", "--sweep", "evsm2.blur=9",
              "--sweep", "evsm4.blur=9", "--sweep", "msm.blur=9"]
+# "Deep" leak: truly shadowed pixels farther than this from any pixel that is not truly shadowed,
+# so a prefilter wider than the true penumbra (which lights the shadow's rim) does not count and
+# what is left is light bleeding between occluders.
+DEEP_PX = 8
 FORMATS = ("float32", "unorm24", "unorm16", "float32_reversed")
 FORMAT_RUNS = ["--techniques", "hard,bias,pcf,pcss,vsm,msm",
                "--sweep", "bias.constant_bias=0.00002+slope_bias=0", "--sweep", "bias.constant_bias=0.0002+slope_bias=0"]
@@ -46,13 +54,34 @@ def num(x) -> str:
     return "–" if x is None else f"{x:.4f}"
 
 
+def deep_leak(scene_path: Path, report_dir: Path, runs: list) -> dict:
+    """label -> fraction of the deep-shadow pixels (DEEP_PX inside the true shadow) lit, with the
+    visibility recomputed through the API on the compare's image size and the saved reference."""
+    doc = json.loads(scene_path.read_text())
+    width, height = (int(v) for v in SIZE.split("x"))
+    doc["camera"].update(width=width, height=height)
+    scene = sl.scene_from_dict(doc, source=str(scene_path), base_dir=scene_path.parent)
+    gb, sm = sl.render_gbuffer(scene), sl.render_shadow_map(scene)
+    ref = np.load(report_dir / "reference_soft.npy")
+    out = {}
+    for run in runs:
+        vis = sl.visibility(gb, sm, run["technique"], **run["params"])
+        valid, _ = valid_pixels(vis, ref, gb, sm)
+        deep = valid & (ref <= 1e-6) & ~dilate(valid & (ref > 1e-6), DEEP_PX)
+        out[run["label"]] = float(np.mean(vis[deep] >= DARK_THRESHOLD)) if deep.any() else None
+    return out
+
+
 def leak_table(out: Path) -> str:
-    report = compare(ROOT / "examples" / "stacked.json", out / "stacked", LEAK_RUNS)
-    rows = ["| run | leak % | acne % | MAE | edge MAE | penumbra MAE |", "|---|---|---|---|---|---|"]
+    scene = ROOT / "examples" / "stacked.json"
+    report = compare(scene, out / "stacked", LEAK_RUNS)
+    deep = deep_leak(scene, out / "stacked", report["runs"])
+    rows = [f"| run | leak % | deep leak % (> {DEEP_PX} px inside) | acne % | MAE | edge MAE |",
+            "|---|---|---|---|---|---|"]
     for run in report["runs"]:
         m = run["metrics"]
-        rows.append(f"| {run['label']} | {pct(m['leak'])} | {pct(m['acne'])} | {num(m['mae'])} | {num(m['edge_mae'])} "
-                    f"| {num(m['penumbra_mae'])} |")
+        rows.append(f"| {run['label']} | {pct(m['leak'])} | {pct(deep[run['label']])} | {pct(m['acne'])} "
+                    f"| {num(m['mae'])} | {num(m['edge_mae'])} |")
     return "\n".join(rows)
 
 

@@ -10,8 +10,8 @@ is parsed by the CLI (shadowlab.cli.measure).
 
 Which reference: the hard techniques (``HARD_TECHNIQUES``: hard, bias, second_depth) model
 a point light and are measured against the hard reference (one ray to the light centre);
-the soft ones (``SOFT_TECHNIQUES``: pcf, pcss, vsm, esm) against the soft reference (the
-area light, ``samples`` rays). Each run also reports its MAE against the other reference.
+the soft ones (``SOFT_TECHNIQUES``: pcf, pcss and the filterable vsm, esm, evsm2, evsm4,
+msm) against the soft reference (the area light, ``samples`` rays). Each run also reports its MAE against the other reference.
 
 Files written
 -------------
