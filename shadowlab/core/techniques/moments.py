@@ -28,6 +28,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, prange
 
+from ...vocab.errors import ParameterError
 from ..lightspace import light_space
 from .filterable import bilinear_fetch, normalized_depth, prefilter
 from .receiver import receiver_at, surfaces
@@ -211,7 +212,7 @@ def moment_visibility(gb, sm, maps: np.ndarray, settings: MomentSettings) -> np.
     :func:`moment_maps` makes them for ``settings.method``)."""
     channels = 2 if settings.method == EVSM2 else 4
     if maps.ndim != 4 or maps.shape[0] != channels or maps.shape[1:] != sm.depth.shape:
-        raise ValueError(f"moment maps must be ({channels},) + {sm.depth.shape}, got {maps.shape}")
+        raise ParameterError(f"moment maps must be ({channels},) + {sm.depth.shape}, got {maps.shape}")
     out = np.empty(gb.mask.shape, dtype=np.float32)
     _moments_kernel(surfaces(gb), light_space(sm), np.ascontiguousarray(maps, dtype=np.float64), settings, out)
     return out
