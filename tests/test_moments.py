@@ -157,7 +157,8 @@ def naive_msm_intensity(b, xf, alpha):
     return float(np.clip(np.sum(w[pts < xf]), 0, 1))
 
 
-def naive_moments(gb, sm, technique, blur=5, positive=40.0, negative=5.0, min_variance=1e-6, bleed=0.2, alpha=3e-5):
+def naive_moments(gb, sm, technique, blur=5, positive=40.0, negative=5.0, min_variance=1e-6, bleed=0.2, alpha=3e-5,
+                  depth_bias=0.002):
     t_map = np.where(np.isfinite(sm.linear_depth[0]),
                      np.clip((sm.linear_depth[0].astype(np.float64) - sm.near) / (sm.far - sm.near), 0, 1), 1.0)
     x_map = 2 * t_map - 1
@@ -181,7 +182,7 @@ def naive_moments(gb, sm, technique, blur=5, positive=40.0, negative=5.0, min_va
         b = [naive_bilinear(mm, u, v) for mm in maps]
         x = 2 * t - 1
         if technique == "msm":
-            out[row, col] = 1 - naive_msm_intensity(b, x, alpha)
+            out[row, col] = 1 - naive_msm_intensity(b, 2 * (t - depth_bias) - 1, alpha)
             continue
         vis = 1.0
         for k, (w, slope) in enumerate([(math.exp(positive * x), 2 * positive * math.exp(positive * x)),

@@ -150,8 +150,9 @@ TECHNIQUE_PARAMS = {
         "moment_bias": Param(3e-5, "-", "alpha: the moments are blended (1 - alpha) b + alpha (0, 0.63, 0, 0.63) "
                              "towards a well-conditioned distribution (Peters & Klein 2015)", lo=0.0, lo_open=True,
                              hi=0.5),
-        "depth_bias": Param(0.0, "normalised depth", "subtracted from the receiver's normalised depth before the "
-                            "moment test", lo=0.0, hi=MAX_WINDOW),
+        "depth_bias": Param(0.002, "normalised depth", "subtracted from the receiver's normalised depth before the "
+                            "moment test: sloped receivers spread depth across the filter, which four moments "
+                            "read as occluders in front", lo=0.0, hi=MAX_WINDOW),
     },
 }
 
