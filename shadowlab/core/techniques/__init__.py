@@ -2,7 +2,7 @@
 
 One module per family, each a Numba kernel over the whole G-buffer (rows in parallel)
 beside a thin wrapper: ``comparison`` (hard, bias, pcf), ``second_depth``, ``pcss`` and
-``filterable`` (vsm, esm); ``receiver`` holds the per-pixel steps they share. Kernels take
+``filterable`` (vsm, esm), ``moments`` (evsm2, evsm4, msm); ``receiver`` holds the per-pixel steps they share. Kernels take
 three records (the G-buffer's ``Surfaces``, the light's ``LightSpace``, the technique's
 settings) and the map arrays.
 
@@ -28,14 +28,16 @@ from ...vocab.params import check_params
 from ...vocab.transforms import cube_face_views
 from ..buffers import TECHNIQUE_BYTES_PER_TEXEL, GBuffer, ShadowMap
 from ..cascaded import CascadedShadowMap, cascade_visibility
+from ..depthformat import check_depth_format
 from ..memory import check_bytes
 from .comparison import bias, hard, pcf
 from .filterable import esm, vsm
+from .moments import evsm2, evsm4, msm
 from .pcss import pcss
 from .second_depth import second_depth
 
 TECHNIQUE_FUNCTIONS = {"hard": hard, "bias": bias, "second_depth": second_depth, "pcf": pcf, "pcss": pcss,
-                       "vsm": vsm, "esm": esm}
+                       "vsm": vsm, "esm": esm, "evsm2": evsm2, "evsm4": evsm4, "msm": msm}
 
 
 def _describe(a) -> str:
@@ -192,6 +194,10 @@ def check_buffers(gb, sm):
     if sm.light_type == "point" and not np.allclose(views, cube_face_views(position), rtol=1e-9, atol=1e-9):
         raise ParameterError("ShadowMap.light_view of a point light must be the six cube-face views of its position "
                              "(GL order +X -X +Y -Y +Z -Z)")
+    try:
+        check_depth_format(sm.depth_format)
+    except ParameterError as exc:
+        raise ParameterError(f"ShadowMap.depth_format: {exc}") from None
     _real(sm.size, "ShadowMap.size", lo=0.0, hi=MAX_COORDINATE)
     _real(sm.angular_size_deg, "ShadowMap.angular_size_deg", lo=0.0, hi=90.0)
     sm = _contiguous(sm, ("depth", "second_depth", "linear_depth"))
