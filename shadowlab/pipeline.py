@@ -19,11 +19,14 @@ from .core.buffers import render_gbuffer, render_shadow_map
 from .core.techniques import visibility
 from .core.shading import depth_to_gray8, shade, to_srgb8
 from .core.files import OutputSet
+from .measure.aliasing import aliasing_map, aliasing_picture
 
 #: The files of a render, and with ``pictures`` (always for demo) the pictures (docs/outputs.md).
 RENDER_FILES = ("visibility.npy", "gbuffer.npz", "shadow_map.npz", "image.png", "meta.json")
 PICTURE_FILES = ("shadow_map.png", "gbuffer_depth.png", "gbuffer_normal.png", "gbuffer_geometric_normal.png",
                  "gbuffer_albedo.png", "gbuffer_position.png", "gbuffer_mask.png", "visibility.png")
+#: The perspective-aliasing picture (shadowlab.measure.aliasing), one of the pictures.
+PICTURE_FILES += ("aliasing.png",)
 
 
 def render(scene: Scene, technique: str = "hard", overrides: dict | None = None):
@@ -94,6 +97,7 @@ def write_render(out_dir, scene: Scene, sm, gb, vis, image, info, pictures: bool
                          to_srgb8(np.where(gb.mask[..., None], (gb.position - lo) / span, 0.0)))
             put.save_png("gbuffer_mask.png", (gb.mask * 255).astype(np.uint8))
             put.save_png("visibility.png", to_srgb8(vis))
+            put.save_png("aliasing.png", aliasing_picture(aliasing_map(gb, sm)))
         put.save_json("meta.json", meta_for(scene, info))
     return put.paths
 

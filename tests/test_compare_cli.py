@@ -162,3 +162,25 @@ def test_plan_of_the_default_sweeps_and_the_sweep_syntax():
         plan_runs(["pcf"], [("pcf", "size", [1, 4])])
     with pytest.raises(ParameterError, match="none of the techniques hard has a parameter 'size'"):
         plan_runs(["hard"], [parse_sweep("size=1,3")])
+
+
+def test_report_has_the_aliasing_per_cascade_and_edge_error_per_cascade(scene_file, compare_out):
+    """The report's aliasing numbers equal shadowlab.measure.aliasing recomputed; a single map
+    is one cascade whose edge error is the run's edge error."""
+    from shadowlab.measure import aliasing
+
+    report = json.loads((compare_out / "report.json").read_text())
+    scene = load_scene(scene_file)
+    sm, gb = render_shadow_map(scene), render_gbuffer(scene)
+    ratio, summary = aliasing.measured_aliasing(gb, sm)
+    got = report["aliasing"]
+    assert got["pixels"] == summary["pixels"] > 0
+    for key in ("median", "p95", "undersampled"):
+        assert got[key] == pytest.approx(summary[key], rel=1e-12)
+    assert [c["cascade"] for c in got["per_cascade"]] == [0]
+    for run in report["runs"]:
+        (edge,) = run["edge_by_cascade"]
+        assert edge["edge_pixels"] == run["metrics"]["edge_pixels"]
+        assert edge["edge_mae"] == pytest.approx(run["metrics"]["edge_mae"], rel=1e-12)
+    md = (compare_out / "report.md").read_text()
+    assert "## Perspective aliasing" in md and f"| 0 | {summary['pixels']} |" in md

@@ -21,7 +21,7 @@ from shadowlab.vocab.errors import OutputError
 REPO = Path(__file__).resolve().parents[1]
 RENDER_FILES = ["image.png", "visibility.npy", "gbuffer.npz", "shadow_map.npz", "meta.json"]
 PICTURE_FILES = ["shadow_map.png", "gbuffer_depth.png", "gbuffer_normal.png", "gbuffer_geometric_normal.png",
-                 "gbuffer_albedo.png", "gbuffer_position.png", "gbuffer_mask.png", "visibility.png"]
+                 "gbuffer_albedo.png", "gbuffer_position.png", "gbuffer_mask.png", "visibility.png", "aliasing.png"]
 GBUFFER_KEYS = {"position", "normal", "depth", "linear_depth", "mask", "triangle_id", "mesh_id"}
 SHADOW_MAP_KEYS = {"depth", "second_depth", "linear_depth", "light_view", "light_proj"}
 

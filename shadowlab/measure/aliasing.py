@@ -225,6 +225,15 @@ def aliasing_summary(ratio: np.ndarray, cascade_index=None, valid=None) -> dict:
     return out
 
 
+def measured_aliasing(gb, sm, cascade_index=None) -> tuple:
+    """(ratio, summary): :func:`aliasing_map` and its :func:`aliasing_summary` over the pixels
+    every metric measures (:func:`shadowlab.measure.masks.valid_pixels`: covered, in the light
+    frustum, facing the light) -- the numbers of the compare report."""
+    ratio = aliasing_map(gb, sm, cascade_index)
+    ones = np.ones(ratio.shape)
+    return ratio, aliasing_summary(ratio, cascade_index, valid_pixels(ones, ones, gb, sm, True)[0])
+
+
 def edge_error_by_cascade(vis, reference, gb, sm, cascade_index=None, edge_band_px: int = EDGE_BAND_PX) -> list:
     """Edge error of ``vis`` against ``reference`` per cascade (the band of metrics.compare).
 
@@ -319,5 +328,5 @@ def aliasing_picture(ratio: np.ndarray) -> np.ndarray:
 
 
 __all__ = ["window_gradients", "cells_per_area", "pixel_footprint", "texel_footprint", "face_matrices",
-           "pixel_faces", "single_map_cascades", "aliasing_map", "aliasing_summary", "edge_error_by_cascade",
+           "pixel_faces", "single_map_cascades", "aliasing_map", "aliasing_summary", "measured_aliasing", "edge_error_by_cascade",
            "aliasing_markdown", "aliasing_picture", "LOG2_RANGE"]

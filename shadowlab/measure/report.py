@@ -56,6 +56,7 @@ from ..core.buffers import render_gbuffer, render_shadow_map
 from ..core.techniques import visibility
 from ..core.files import OutputSet
 from . import metrics
+from .aliasing import aliasing_markdown, edge_error_by_cascade, measured_aliasing
 from .raytrace import RayCaster
 from .reference import reference_visibility
 from .plots import (contact_sheet, line_text, num, pct, plot_bias_tradeoff, plot_error_vs_samples,
@@ -213,6 +214,9 @@ def run_compare(scene, runs, samples: int = 256, seed: int = 0, progress: bool =
     caster_name, receiver_name = (contact.split("@", 1) + [None])[:2] if contact else (None, None)
     contact_kwargs, contact_note = metrics.contact_setup(scene, gb, caster_name, receiver_name)
 
+    # Perspective aliasing per cascade (a light without cascades: one, 0) on compare's pixels.
+    cascade_index = None
+    ratio, aliasing = measured_aliasing(gb, sm, cascade_index)
     results = []
     iterator = runs
     if progress:
@@ -239,7 +243,8 @@ def run_compare(scene, runs, samples: int = 256, seed: int = 0, progress: bool =
                         "overrides": run.params, "params": params, "reference": primary, "seconds": seconds,
                         "metrics": m, "vs_other_reference": {"reference": other, "mae": m_other["mae"],
                                                              "acne": m_other["acne"], "leak": m_other["leak"]},
-                        "contact_gap": gap, "warnings": sorted({str(w.message) for w in caught}), "vis": vis})
+                        "contact_gap": gap, "warnings": sorted({str(w.message) for w in caught}), "vis": vis,
+                        "edge_by_cascade": edge_error_by_cascade(vis, refs[primary], gb, sm, cascade_index)})
     ref_widths = {}
     if line is not None:
         for name, ref in refs.items():
@@ -248,7 +253,7 @@ def run_compare(scene, runs, samples: int = 256, seed: int = 0, progress: bool =
             "samples": samples, "seed": seed, "line": line, "contact": contact_note,
             "contact_kwargs": contact_kwargs, "timings": timings,
             "reference_stats": {"hard": stats_hard, "soft": stats_soft}, "reference_penumbra_width": ref_widths,
-            "runs": results}
+            "runs": results, "aliasing": aliasing, "aliasing_map": ratio}
 
 
 # ---------------------------------------------------------------------------------------
@@ -276,6 +281,7 @@ def report_dict(res) -> dict:
         "thresholds": {"ref_eps": metrics.REF_EPS, "dark_threshold": metrics.DARK_THRESHOLD,
                        "edge_band_px": metrics.EDGE_BAND_PX},
         "runs": [{k: v for k, v in r.items() if k != "vis"} for r in res["runs"]],
+        "aliasing": res.get("aliasing"),
     })
 
 
@@ -345,6 +351,8 @@ def report_markdown(res, files) -> str:
         for r in base:
             lines.append(f"| {r['label']} | " + " | ".join(pct(b["acne"]) for b in r["metrics"]["acne_by_ndotl"])
                          + " |")
+    if res.get("aliasing") is not None:
+        lines += aliasing_markdown(res["aliasing"], res["runs"])
     warned = [r for r in res["runs"] if r["warnings"]]
     if warned:
         lines += ["", "## Warnings", ""] + [f"* {r['label']}: {w}" for r in warned for w in r["warnings"]]
