@@ -25,13 +25,13 @@ from ..vocab.errors import ShadowlabError
 from ..vocab.params import ShadowlabWarning
 from ..core.guards import check_stop, signals_as_exceptions
 from .common import Parser, one_line
-from . import bench, measure, oracle, render, sweep
+from . import bench, measure, oracle, render, stability, sweep
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
 #: The subcommand modules, in the order of ``shadowlab --help``: render, demo, warmup;
-#: reference, compare; bench; export, check; sweep, tune.
-COMMAND_MODULES = (render, measure, bench, oracle, sweep)
+#: reference, compare; stability; bench; export, check; sweep, tune.
+COMMAND_MODULES = (render, measure, stability, bench, oracle, sweep)
 
 
 def build_parser() -> argparse.ArgumentParser:
