@@ -152,7 +152,7 @@ def texel_footprint(gb, sm, cascade_index=None) -> tuple:
     """
     face = pixel_faces(gb, sm, cascade_index)
     mats = face_matrices(sm)
-    res = int(np.asarray(sm.depth).shape[-1])
+    res = int(sm.resolution)
     pos = np.asarray(gb.position, dtype=np.float64)
     normals = np.asarray(gb.geometric_normal, dtype=np.float64)
     m = mats[np.maximum(face, 0)]                                   # (H, W, 4, 4)

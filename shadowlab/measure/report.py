@@ -17,7 +17,10 @@ Files written
 -------------
 report.md, report.json
     one row per run with every metric and the technique's time (visibility only; the two
-    passes and the references are timed separately).
+    passes and the references are timed separately). Perspective aliasing
+    (shadowlab.measure.aliasing, docs/aliasing.md): ``aliasing`` (the texel / pixel
+    footprint ratio's median, p95, fraction undersampled, overall and ``per_cascade``) and
+    per run ``edge_by_cascade``; report.md's "Perspective aliasing" section.
 contact_sheet.png
     the shaded image of each base technique next to the references, with a heat map of
     vis - reference under each (blue: too dark, e.g. acne; red: too bright, e.g. leaks).
