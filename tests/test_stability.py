@@ -122,11 +122,16 @@ def test_dolly_under_a_fixed_spot_map_gives_zero_flicker(technique):
     assert res["flicker"] == [0.0, 0.0, 0.0]
 
 
-def follow_the_camera(step_texels=0.37):
+def follow_the_camera(texel=None):
     """A test-only camera-dependent light: a directional map recentred on the camera's target
-    each frame, i.e. moved by a non-whole number of texels, like an unstabilised cascade."""
+    each frame, i.e. moved by a non-whole number of texels, like an unstabilised cascade;
+    with ``texel`` the move is rounded to whole texels of the light's grid (stabilised)."""
     def frame_scene(scene, camera):
         shift = np.asarray(camera.target) - np.array([0.0, 0.3, 0.0])
+        if texel is not None:
+            right, up, forward = scene.light.basis()
+            shift = (np.round(shift @ right / texel) * right + np.round(shift @ up / texel) * up) * texel + \
+                (shift @ forward) * forward
         light = replace(scene.light, position=scene.light.position + shift, target=scene.light.target + shift)
         return replace(scene, camera=camera, light=light)
     return frame_scene
@@ -144,6 +149,22 @@ def test_a_light_that_follows_the_camera_flickers():
     assert all(f > 0.001 for f in moving["flicker"]), moving["flicker"]
     # The reference never changes at a fixed world point (the light's direction is the same).
     assert all(p["reference_changed_pixels"] == 0 for p in moving["pairs"])
+
+
+def test_a_light_that_follows_the_camera_by_whole_texels_does_not_flicker():
+    """Stabilisation: moving the map's origin by whole texels keeps every texel on the same
+    world footprint, so the same point gets the same depth comparison."""
+    # The map covers the whole floor in every frame (its border never crosses a receiver).
+    light = {"type": "directional", "position": [-4, 8, 3], "target": [0, 0, 0], "half_extent": 8, "near": 1,
+             "far": 25, "resolution": 128}
+    scene = scene_from_dict(scene_doc(light=light, width=96, height=72))
+    texel = 2 * 8 / 128
+    cams = camerapath.dolly_path(scene.camera, [1.37 * texel, 0, 0.6 * texel], 4)
+    unsnapped = stability.measure_stability(scene, "bias", cams, progress=False, frame_scene=follow_the_camera())
+    snapped = stability.measure_stability(scene, "bias", cams, progress=False,
+                                          frame_scene=follow_the_camera(texel))
+    assert unsnapped["mean_flicker"] > 0.001
+    assert snapped["flicker"] == [0.0, 0.0, 0.0]
 
 
 def test_flicker_pixels_rule():
