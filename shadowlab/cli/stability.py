@@ -58,7 +58,7 @@ def cmd_stability(args) -> int:
         out.save_png("stability.png", stability_strip(result))
     mean = result["mean_flicker"]
     say(f"stability: {args.technique}, {len(cameras)} frames, mean flicker "
-        f"{'n/a' if mean is None else f'{mean:.5f}'} ({result['seconds']:.1f} s) -> {out.out}")
+        f"{'n/a' if mean is None else f'{mean:.4g}'} ({result['seconds']:.1f} s) -> {out.out}")
     return 0
 
 
