@@ -1,8 +1,11 @@
 """Likely causes: which recognisable mistake explains a difference.
 
-:func:`likely_causes` tries convention mix-ups (from the convention fits), a half-texel
-shift of the map or image, too little or too much depth bias, and patterns of where the
+:func:`likely_causes` tries convention mix-ups (from the convention fits), a sub-pixel shift
+of the camera image (estimated to 1/16 px; one sample of an MSAA render when the shift is a
+standard sample position), a half-texel shift of the light's map, another light camera
+(near/far, fov, half extent), too little or too much depth bias, and patterns of where the
 differences are; each cause says how many pixels would still differ if it were undone.
+Only the pixels their buffer defines count (``defined``).
 """
 from __future__ import annotations
 
@@ -11,12 +14,15 @@ import math
 import numpy as np
 
 from ...vocab.constants import BIASED_TECHNIQUES
+from ...vocab.errors import ShadowlabError
 from ...vocab.params import TECHNIQUE_PARAMS, check_params
 from ..masks import n_dot_l
 from .conventions import Convention
 from .difference import buffer_difference
 from .files import CHANNEL_NAMES
-from .renders import our_buffer, shifted_camera_depth, shifted_shadow_map
+from .lightcam import describe_changes, light_candidates, map_for_light
+from .msaa import SUBPIXEL, find_shift, matching_sample
+from .renders import our_buffer, shifted_shadow_map
 
 # A candidate explains a difference when it leaves at most this fraction of it.
 EXPLAINS_RATIO = 0.25
@@ -28,17 +34,100 @@ HALF_TEXEL = 0.5
 BIAS_SCALE = 4.0
 
 
-def _half_texel_candidates(kind, scene, gb, sm, technique, params):
-    """((du, dv), ours rendered with the image or the light's map moved by (du, dv)) for
-    every shift of 0 or +-HALF_TEXEL on each axis but (0, 0)."""
+def _half_texel_candidates(scene, gb, sm, technique, params, kind):
+    """((du, dv), ours with the light's map moved by (du, dv) texels) for every shift of 0 or
+    +-HALF_TEXEL on each axis but (0, 0) (visibility)."""
     shifts = [(du, dv) for du in (-HALF_TEXEL, 0.0, HALF_TEXEL) for dv in (-HALF_TEXEL, 0.0, HALF_TEXEL)
               if (du, dv) != (0.0, 0.0)]
     for du, dv in shifts:
-        if kind == "depth":
-            alt = shifted_camera_depth(scene, du, dv)
-        else:
-            alt = our_buffer(kind, gb, shifted_shadow_map(scene, sm, du, dv), technique, params)
+        alt = our_buffer(kind, gb, shifted_shadow_map(scene, sm, du, dv), technique, params)
         yield (du, dv), np.asarray(alt, dtype=np.float64)
+
+
+def _score(theirs, tolerance, defined):
+    """The shift search's objective: (mean |diff| over the defined finite pixels, fraction)."""
+    def score(alt):
+        r = buffer_difference(theirs, alt, tolerance, defined)
+        return (r["mae"] if math.isfinite(r["mae"]) else math.inf, r["fraction"])
+    return score
+
+
+def _shift_cause(kind, shift16, r, what) -> dict:
+    """The cause of a sub-pixel shift (du, dv)/16 px of the image or the light's map."""
+    du, dv = (x / SUBPIXEL for x in shift16)
+    if {abs(shift16[0]), abs(shift16[1])} <= {0, SUBPIXEL // 2}:
+        return {"cause": "half_texel", "summary": f"off by half a texel: theirs matches ours with the {what} "
+                f"moved by ({du:+.1f}, {dv:+.1f}) texels (u right, v down)",
+                "hint": "sample at texel centres (floor(u) + 0.5) / R and use pixel centres at +0.5 "
+                        "(no D3D9-style half-pixel offset of the viewport or projection)",
+                "fraction_if_fixed": r["fraction"], "shift_texels": [du, dv]}
+    return {"cause": "subpixel_shift", "summary": f"sub-pixel offset: theirs matches ours with the {what} moved by "
+            f"({shift16[0]:+d}/16, {shift16[1]:+d}/16) px (u right, v down)",
+            "hint": "their pixel centres are not at +0.5 (a jittered or offset projection, e.g. TAA jitter left "
+                    "on, or one MSAA sample of a non-standard pattern)",
+            "fraction_if_fixed": r["fraction"], "shift_texels": [du, dv]}
+
+
+def _image_shift_causes(kind, samplers, theirs, tolerance, defined, base_fraction) -> list:
+    """A sub-pixel shift of the camera image (to 1/16 px): one MSAA sample, half a pixel or other."""
+    shift, _ = find_shift(samplers.shifted, _score(theirs, tolerance, defined))
+    if shift == (0, 0):
+        return []
+    r = buffer_difference(theirs, samplers.shifted(*shift), tolerance, defined)
+    if r["fraction"] > EXPLAINS_RATIO * base_fraction:
+        return []
+    offset = (-shift[0], -shift[1])  # where their pixel was sampled, from its centre
+    samples = matching_sample(offset)
+    if samples:
+        s = samples[0]
+        return [{"cause": "msaa_sample", "summary": f"their buffer is {s.describe()}: theirs matches ours with the "
+                 f"image moved by ({shift[0]:+d}/16, {shift[1]:+d}/16) px",
+                 "hint": f"resolve the MSAA buffer by averaging its samples (or render without MSAA), or check "
+                         f"with {' '.join(s.tokens())}" + (" --convention rows=bottom" if s.rows == "bottom" else ""),
+                 "fraction_if_fixed": r["fraction"], "shift_texels": [shift[0] / SUBPIXEL, shift[1] / SUBPIXEL],
+                 "samples": s.samples, "resolve": s.resolve, "sample_rows": s.rows}]
+    return [_shift_cause(kind, shift, r, "image")]
+
+
+def _map_shift_causes(scene, sm, theirs, tolerance, defined, base_fraction) -> list:
+    """A sub-texel shift of their light's map (shadow_map kind), to 1/16 texel."""
+    cache = {}
+
+    def render(du, dv):
+        if (du, dv) not in cache:
+            alt = shifted_shadow_map(scene, sm, du / SUBPIXEL, dv / SUBPIXEL)
+            cache[(du, dv)] = (alt.depth[0] if alt.faces == 1 else alt.depth).astype(np.float64)
+        return cache[(du, dv)]
+
+    shift, _ = find_shift(render, _score(theirs, tolerance, defined))
+    if shift == (0, 0):
+        return []
+    r = buffer_difference(theirs, render(*shift), tolerance, defined)
+    return [_shift_cause("shadow_map", shift, r, "shadow map")] if r["fraction"] <= EXPLAINS_RATIO * base_fraction \
+        else []
+
+
+def _light_causes(kind, scene, gb, sm, technique, params, theirs, tolerance, defined, base_fraction) -> list:
+    """Their light camera is another one: near/far, fov or half extent fitted to the scene's
+    bounds (or, for their shadow map, near/far fitted to its depths)."""
+    best = None
+    for changes in light_candidates(scene, kind, theirs=theirs, sm=sm, defined=defined):
+        try:
+            alt_sm = map_for_light(scene, **changes)
+        except ShadowlabError:  # a candidate the scene's checks refuse (e.g. too deep a depth range) is none
+            continue
+        alt = our_buffer(kind, gb, alt_sm, technique, params)
+        r = buffer_difference(theirs, alt, tolerance, defined)
+        if best is None or r["fraction"] < best[1]["fraction"]:
+            best = (changes, r)
+    if best is None or best[1]["fraction"] > EXPLAINS_RATIO * base_fraction:
+        return []
+    changes, r = best
+    estimate = describe_changes(scene.light, changes)
+    return [{"cause": "light_camera", "summary": f"their light camera differs: theirs matches shadowlab's shadow map "
+             f"rendered with {estimate}", "hint": "use the exported light matrices, or pass --their-light FILE with "
+             "their light's view and projection (or type, fov / half extent, near, far)",
+             "fraction_if_fixed": r["fraction"], "estimate": {k: float(v) for k, v in changes.items()}}]
 
 
 def _bias_candidates(technique: str, params: dict):
@@ -99,15 +188,19 @@ def _convention_causes(base: Convention, base_fraction: float, fits: list) -> li
 
 
 def likely_causes(kind, scene, gb, sm, technique, params, theirs, ours, base_result, tolerance, where,
-                  convention=None, fits=()) -> list:
+                  convention=None, fits=(), defined=None, samplers=None, sampling=None,
+                  light_given: bool = False) -> list:
     """Recognisable mistakes that explain most of the difference, best first.
 
     Each is {cause, summary, hint, fraction_if_fixed}: the fraction of pixels that would
     still differ if theirs had made that mistake and we model it (or it were undone).
     Candidates: convention mix-ups (from ``fits``: flipped rows, inverted visibility, NDC
-    depth, reversed-Z, linear depth, channel), a half-texel shift of the map or image,
-    bias too small (acne) or too large (light leaks), and patterns of where the
-    differences are (outside the light frustum, edge band, penumbra).
+    depth, reversed-Z, linear depth, channel), a sub-pixel shift of the camera image
+    (``samplers``: :class:`~.msaa.CameraSamples`; one MSAA sample when it is a standard
+    sample position) unless ``sampling`` already models MSAA, a shift of the light's map,
+    another light camera (unless ``light_given``), bias too small (acne) or too large
+    (light leaks), and patterns of where the differences are (outside the light frustum,
+    edge band, penumbra). Only ``defined`` pixels count.
     """
     base_fraction = base_result["fraction"]
     if base_result["count"] == 0:
@@ -115,25 +208,27 @@ def likely_causes(kind, scene, gb, sm, technique, params, theirs, ours, base_res
     causes = _convention_causes(convention, base_fraction, list(fits)) if convention is not None else []
     if causes:
         return causes
-    # Half-texel shift: does ours, with the map (or image) moved by half a texel, match?
-    best = None
-    for (du, dv), alt in _half_texel_candidates(kind, scene, gb, sm, technique, params):
-        r = buffer_difference(theirs, alt, tolerance)
-        if best is None or r["fraction"] < best[1]["fraction"]:
-            best = ((du, dv), r)
-    if best is not None and best[1]["fraction"] <= EXPLAINS_RATIO * base_fraction:
-        (du, dv), r = best
-        what = "image" if kind == "depth" else "shadow map"
-        causes.append({"cause": "half_texel", "summary": f"off by half a texel: theirs matches ours with the {what} "
-                       f"moved by ({du:+.1f}, {dv:+.1f}) texels (u right, v down)",
-                       "hint": "sample at texel centres (floor(u) + 0.5) / R and use pixel centres at +0.5 "
-                               "(no D3D9-style half-pixel offset of the viewport or projection)",
-                       "fraction_if_fixed": r["fraction"], "shift_texels": [du, dv]})
+    # A shift of the camera image (MSAA sample, half a pixel, other) or of the light's map.
+    if kind in ("depth", "visibility") and samplers is not None and (sampling is None or sampling.samples == 1):
+        causes += _image_shift_causes(kind, samplers, theirs, tolerance, defined, base_fraction)
+    if kind == "shadow_map" and sm.faces == 1:
+        causes += _map_shift_causes(scene, sm, theirs, tolerance, defined, base_fraction)
+    if kind == "visibility" and not causes:
+        best = None
+        for (du, dv), alt in _half_texel_candidates(scene, gb, sm, technique, params, kind):
+            r = buffer_difference(theirs, alt, tolerance, defined)
+            if best is None or r["fraction"] < best[1]["fraction"]:
+                best = ((du, dv), r)
+        if best is not None and best[1]["fraction"] <= EXPLAINS_RATIO * base_fraction:
+            (du, dv), r = best
+            causes.append(_shift_cause(kind, (int(du * SUBPIXEL), int(dv * SUBPIXEL)), r, "shadow map"))
+    if kind in ("visibility", "shadow_map") and not light_given and not causes:
+        causes += _light_causes(kind, scene, gb, sm, technique, params, theirs, tolerance, defined, base_fraction)
     # Bias: does ours with less / more bias match?
     if kind == "visibility":
         for name, tech, alt_params in _bias_candidates(technique, params):
             alt = our_buffer(kind, gb, sm, tech, alt_params)
-            r = buffer_difference(theirs, alt, tolerance)
+            r = buffer_difference(theirs, alt, tolerance, defined)
             if r["fraction"] <= EXPLAINS_RATIO * base_fraction:
                 causes.append(_bias_cause(name, r["fraction"], technique))
         if not causes:

@@ -21,15 +21,20 @@ from .conventions import DepthFrame, has_channels, parse_convention, plausible_c
 from .difference import buffer_difference, difference_summary
 from .export import EXPORT_VERSION
 from .files import CHANNEL_NAMES, BufferFileError, LoadedBuffer, load_buffer
+from .inputs import encoding_name, load_mask, parse_encoding, visibility_from_shaded
+from .lightcam import load_their_light
+from .msaa import SAMPLE_COUNTS, CameraSamples, Sampling, parse_sampling
 from .pictures import write_check
 from .where import regions, where_summary
 from .renders import our_buffer
 from .verdict import CheckResult, verdict_lines
 
 CHECK_FORMAT = "shadowlab-oracle-check"
-KINDS = ("visibility", "depth", "shadow_map")
+KINDS = ("visibility", "depth", "shadow_map", "shaded")
+# The kinds judged on the camera image (MSAA and sub-pixel offsets apply).
+CAMERA_KINDS = ("visibility", "depth")
 # A pixel differs when |theirs - ours| exceeds this (visibility units, or window depth).
-DEFAULT_TOLERANCE = {"visibility": 0.02, "depth": 1e-5, "shadow_map": 1e-5}
+DEFAULT_TOLERANCE = {"visibility": 0.02, "depth": 1e-5, "shadow_map": 1e-5, "shaded": 0.02}
 # They agree when at most this fraction of the pixels differ.
 DEFAULT_MAX_FRACTION = 0.001
 # Soft-reference light samples of the quality comparison (hard techniques use 1 ray).
@@ -70,11 +75,64 @@ def _check_shape(theirs: np.ndarray, kind: str, scene, path: str):
                               f"(rows, columns){hint}; render at the exported viewport")
 
 
+def _orient(a: np.ndarray, rows: str) -> np.ndarray:
+    """A per-pixel array in the file's row order put in shadowlab's (rows=bottom flips it)."""
+    return a[..., ::-1, :] if rows == "bottom" else a
+
+
+def _read_theirs(scene, kind, theirs_path, array, loaded, unshadowed, loaded_unshadowed, encoding, mask):
+    """Their input as the conventions see it: (loaded, raw, undefined (file orientation) by
+    cause, per-pixel extra tolerance or None, shaded description or None)."""
+    max_values = math.prod(_expected_shape(kind, scene)) * len(CHANNEL_NAMES)
+    if loaded is None:
+        # At most the expected buffer's values in every channel: checked from the file's header.
+        loaded = load_buffer(theirs_path, array=array, kind=kind, max_values=max_values)
+    extra, shaded = None, None
+    if kind == "shaded":
+        if unshadowed is None and loaded_unshadowed is None:
+            raise ParameterError("--kind shaded needs --unshadowed FILE: the same view rendered without shadows")
+        if loaded_unshadowed is None:
+            loaded_unshadowed = load_buffer(unshadowed, array=array, kind="visibility", max_values=max_values)
+        enc = parse_encoding("srgb" if encoding is None else encoding)
+        pair = visibility_from_shaded(loaded, loaded_unshadowed, enc)
+        raw, extra = pair["visibility"], pair["uncertainty"]
+        shaded = {"unshadowed": loaded_unshadowed.path, "encoding": encoding_name(enc),
+                  "too_dark_pixels": pair["dark_count"], "too_dark": pair["too_dark"]}
+    else:
+        if unshadowed is not None or loaded_unshadowed is not None:
+            raise ParameterError("--unshadowed applies to --kind shaded")
+        if encoding is not None:
+            raise ParameterError("--encoding applies to --kind shaded (depth encodings are --convention encoding=...)")
+        raw = _fit_layout(loaded.data, kind, scene)
+    judged = "visibility" if kind == "shaded" else kind
+    plain_shape = raw.shape[:-1] if has_channels(raw, judged) else raw.shape
+    masked = None
+    if mask is not None:
+        masked = ~load_mask(mask, plain_shape, load_buffer, fit=lambda a: _fit_layout(a, judged, scene))
+    nan = np.isnan(raw).any(axis=-1) if raw.ndim > len(plain_shape) else np.isnan(raw)
+    undefined = {"mask": masked, "nan": nan & ~shaded["too_dark"] if shaded else nan,
+                 "too_dark": shaded["too_dark"] if shaded else None}
+    if shaded:
+        del shaded["too_dark"]
+    return loaded, raw, undefined, extra, shaded
+
+
+def _defined(undefined: dict, rows: str) -> np.ndarray:
+    """Pixels to judge, in shadowlab's row order, for a convention with row order ``rows``."""
+    out = None
+    for m in undefined.values():
+        if m is not None:
+            out = m if out is None else (out | m)
+    return ~_orient(out, rows)
+
+
 def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibility", conventions=(),
               auto: bool = False, array: str | None = None, overrides: dict | None = None,
               tolerance: float | None = None, max_fraction: float | None = None,
               reference_samples: int = DEFAULT_REFERENCE_SAMPLES, out_dir=None, loaded: LoadedBuffer | None = None,
-              buffers=None) -> CheckResult:
+              buffers=None, mask=None, unshadowed=None, loaded_unshadowed: LoadedBuffer | None = None,
+              encoding: str | None = None, samples: int | None = None, resolve: str | None = None,
+              their_light=None, progress: bool = False) -> CheckResult:
     """Compare another renderer's buffer with shadowlab's and explain the difference.
 
     Args:
@@ -82,19 +140,31 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
         theirs_path: their buffer file (see :func:`load_buffer`), or None with ``loaded``.
         technique: shadowlab technique (visibility kind); parameters: the scene file's
             ``params`` table updated by ``overrides``.
-        kind: 'visibility', 'depth' (camera window depth) or 'shadow_map' (light depth).
+        kind: 'visibility', 'depth' (camera window depth), 'shadow_map' (light depth) or
+            'shaded' (their lit colour; visibility = lit / unlit, judged as visibility).
         conventions: ``--convention`` tokens (:func:`parse_convention`).
-        auto: try every plausible convention for the fields not given and use the best.
+        auto: try every plausible convention for the fields not given and use the best; on
+            the camera kinds, also the MSAA sample counts and resolves when none fits.
         tolerance: per-pixel tolerance (visibility units or window depth); default per kind,
-            raised to half the file's quantisation step for 8/16-bit files.
-        max_fraction: largest fraction of differing pixels that still agrees.
+            raised to half the file's quantisation step for 8/16-bit files (for 'shaded',
+            by the ratio's rounding uncertainty at each pixel).
+        max_fraction: largest fraction of differing (defined) pixels that still agrees.
         reference_samples: light samples of the ray-traced reference (soft techniques; hard
             ones use one ray); 0 skips it. Needs embreex.
         out_dir: if given, check.json and check.png are written there.
         buffers: optional (sm, gb) already rendered for ``scene``.
+        mask: don't-care mask (file or array, their buffer's size and row order; non-zero =
+            defined). NaN in their buffer is undefined too; undefined pixels are left out.
+        unshadowed, loaded_unshadowed: the unshadowed image of 'shaded' (file or loaded).
+        encoding: colour encoding of 'shaded': 'srgb' (default), 'linear' or 'gamma=G'.
+        samples, resolve: their camera buffer is an N x MSAA render (1, 2, 4, 8, 16)
+            resolved by 'average' or 'sample=K' (shadowlab.measure.oracle.msaa).
+        their_light: ``--their-light`` file: shadowlab's map is rendered with that light camera.
+        progress: show a progress bar while --auto tries the MSAA resolves.
     """
     if kind not in KINDS:
         raise ParameterError(f"unknown --kind '{kind}'{closest(kind, KINDS)}; choose one of {', '.join(KINDS)}")
+    judged = "visibility" if kind == "shaded" else kind
     params = scene.technique_params(technique, overrides)
     tol = DEFAULT_TOLERANCE[kind] if tolerance is None else float(tolerance)
     if not (math.isfinite(tol) and tol >= 0):
@@ -105,76 +175,114 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
     if int(reference_samples) != reference_samples or reference_samples < 0:
         raise ParameterError(f"--reference-samples must be an integer >= 0, got {reference_samples!r}")
     base, fixed = parse_convention(conventions)
-    if loaded is None:
-        # At most the expected buffer's values in every channel: checked from the file's header.
-        max_values = math.prod(_expected_shape(kind, scene)) * len(CHANNEL_NAMES)
-        loaded = load_buffer(theirs_path, array=array, kind=kind, max_values=max_values)
-    tol = max(tol, 0.5 * loaded.quantum)
-    raw = _fit_layout(loaded.data, kind, scene)
+    sampling_given = samples is not None or resolve is not None
+    sampling = parse_sampling(1 if samples is None else samples, resolve, base.rows)
+    if sampling_given and judged not in CAMERA_KINDS:
+        raise ParameterError(f"--samples and --resolve apply to the camera image (--kind visibility, shaded or "
+                             f"depth), not --kind {kind}")
+    if their_light is not None and judged == "depth":
+        raise ParameterError("--their-light applies to --kind visibility, shaded and shadow_map (the camera's "
+                             "depth does not see the light)")
+    if encoding is not None and kind == "shaded":
+        parse_encoding(encoding)
+    loaded, raw, undefined, extra, shaded = _read_theirs(scene, kind, theirs_path, array, loaded, unshadowed,
+                                                         loaded_unshadowed, encoding, mask)
+    tol = max(tol, 0.5 * loaded.quantum) if kind != "shaded" else tol
 
     sm, gb = buffers if buffers is not None else (render_shadow_map(scene), render_gbuffer(scene))
-    ours = our_buffer(kind, gb, sm, technique, params)
-    if kind == "depth":
+    light_info = None
+    if their_light is not None:
+        sm, light_info = load_their_light(their_light, scene, sm)
+        light_info["path"] = str(their_light)
+    samplers = CameraSamples(judged, scene, sm, technique, params) if judged in CAMERA_KINDS else None
+    ours = samplers.resolved(sampling) if sampling.samples > 1 else our_buffer(judged, gb, sm, technique, params)
+    if judged == "depth":
         cam = scene.camera
         frame = DepthFrame(cam.clip_from_view, cam.near, cam.far)
     else:
         frame = DepthFrame(sm.light_proj, sm.near, sm.far)
 
-    channels = raw.shape[-1] if has_channels(raw, kind) else 0
+    def tolerance_for(conv):
+        return tol if extra is None else tol + _orient(extra, conv.rows)
+
+    def judge(alt, conv, against):
+        return buffer_difference(alt, against, tolerance_for(conv), _defined(undefined, conv.rows))
+
+    channels = raw.shape[-1] if has_channels(raw, judged) else 0
     if channels and "channel" not in fixed:
         try:  # a grey image: its colour channels are one, trying each would only repeat it
-            select_channel(raw, None, kind, loaded.path)
+            select_channel(raw, None, judged, loaded.path)
             channels = 0
         except BufferFileError:
             pass
     theirs, base_result, base_problem = None, None, None
     try:
-        theirs = to_shadowlab(raw, base, kind, frame, loaded.path)
+        theirs = to_shadowlab(raw, base, judged, frame, loaded.path)
     except BufferFileError as exc:  # e.g. an RGB image without a channel: --auto tries each
         if not auto:
             raise
         base_problem = str(exc)
     if theirs is not None:
-        _check_shape(theirs, kind, scene, loaded.path)
-        base_result = buffer_difference(theirs, ours, tol)
+        _check_shape(theirs, judged, scene, loaded.path)
+        base_result = judge(theirs, base, ours)
     # Every plausible convention, best first (used by --auto and by the likely causes).
     fits = []
-    for conv in plausible_conventions(kind, base, fixed, channels):
+    for conv in plausible_conventions(judged, base, fixed, channels):
         try:
-            alt = to_shadowlab(raw, conv, kind, frame, loaded.path)
+            alt = to_shadowlab(raw, conv, judged, frame, loaded.path)
         except (BufferFileError, ParameterError):
             continue
-        if alt.shape != _expected_shape(kind, scene):
+        if alt.shape != _expected_shape(judged, scene):
             continue
         same = conv == base and base_result is not None
-        fits.append((conv, base_result if same else buffer_difference(alt, ours, tol)))
+        fits.append((conv, base_result if same else judge(alt, conv, ours)))
     fits.sort(key=lambda cr: (cr[1]["fraction"], cr[1]["mae"] if math.isfinite(cr[1]["mae"]) else math.inf))
     used, result = base, base_result
     if auto:
         if not fits:
             raise BufferFileError(base_problem or f"{loaded.path}: no convention reads this buffer")
         used, result = fits[0]
-        theirs = to_shadowlab(raw, used, kind, frame, loaded.path)
-        _check_shape(theirs, kind, scene, loaded.path)
+        theirs = to_shadowlab(raw, used, judged, frame, loaded.path)
+        _check_shape(theirs, judged, scene, loaded.path)
         if base_result is None:
             base_result = result
-    if not np.isfinite(theirs).any():
-        raise BufferFileError(f"{loaded.path}: no finite value (all NaN or infinite{' after the convention ' + ','.join(used.tokens()) if used.tokens() else ''}): nothing to compare")
+    defined = _defined(undefined, used.rows)
+    if not (np.isfinite(theirs) & defined).any():
+        raise BufferFileError(f"{loaded.path}: no defined finite value (all masked out, NaN or infinite"
+                              f"{' after the convention ' + ','.join(used.tokens()) if used.tokens() else ''}): "
+                              f"nothing to compare")
+    sampling_tried = []
+    if auto and not sampling_given and judged in CAMERA_KINDS and result["fraction"] > frac:
+        best = _auto_sampling(samplers, theirs, tolerance_for(used), defined, used.rows, progress, sampling_tried)
+        if best is not None and best[1]["fraction"] < result["fraction"]:
+            sampling, ours = best[0], samplers.resolved(best[0])
+            result = best[1]
     agree = result["fraction"] <= frac
 
-    where = where_summary(result["differ"], regions(kind, gb=gb, sm=sm, ours=ours, scene=scene))
-    causes = [] if agree else likely_causes(kind, scene, gb, sm, technique, params, theirs, ours, result, tol,
-                                            where, convention=used, fits=fits)
-    reference = _reference_quality(scene, gb, kind, technique, theirs, ours, tol, reference_samples)
+    region_masks = {k: m & defined for k, m in regions(judged, gb=gb, sm=sm, ours=ours, scene=scene).items()}
+    where = where_summary(result["differ"], region_masks)
+    causes = [] if agree else likely_causes(judged, scene, gb, sm, technique, params, theirs, ours, result,
+                                            tolerance_for(used), where, convention=used, fits=fits,
+                                            defined=defined, samplers=samplers, sampling=sampling,
+                                            light_given=their_light is not None)
+    reference = _reference_quality(scene, gb, judged, technique, theirs, ours, tol, reference_samples, defined)
+    excluded = {k: int(_orient(m, used.rows).sum()) for k, m in undefined.items() if m is not None}
 
     report = {
         "format": CHECK_FORMAT, "version": EXPORT_VERSION, "shadowlab_version": __version__,
         "verdict": "agree" if agree else "differ", "exit_status": 0 if agree else 1,
         "scene": {"source": scene.source, "digest": scene.digest},
-        "kind": kind, "technique": technique if kind == "visibility" else None,
-        "params": params if kind == "visibility" else None,
+        "kind": judged, "technique": technique if judged == "visibility" else None,
+        "params": params if judged == "visibility" else None,
         "theirs": {"path": loaded.path, "encoding": loaded.encoding, "array": loaded.array,
-                   "shape": list(loaded.data.shape), "quantum": loaded.quantum},
+                   "shape": list(loaded.data.shape), "quantum": loaded.quantum, "kind": kind,
+                   "mask": None if mask is None or isinstance(mask, np.ndarray) else str(mask)},
+        "shaded": shaded,
+        "excluded_pixels": int((~defined).sum()), "excluded_by": excluded,
+        "sampling": {"samples": sampling.samples, "resolve": sampling.resolve, "rows": sampling.rows,
+                     "description": sampling.describe(), "given": bool(sampling_given),
+                     "auto": bool(sampling_tried), "tried": sampling_tried},
+        "their_light": light_info,
         "convention": {"given": base.tokens(), "used": used.tokens(), "auto": bool(auto)},
         "tolerance": tol, "max_fraction": frac,
         "result": difference_summary(result),
@@ -184,24 +292,49 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
         "likely_causes": causes,
         "reference": reference,
     }
-    check = CheckResult(agree=agree, report=report, theirs=theirs, ours=ours, signed=result["signed"])
+    check = CheckResult(agree=agree, report=report, theirs=theirs, ours=ours,
+                        signed=np.where(defined, result["signed"], np.nan), defined=defined)
     check.lines = verdict_lines(report)
     if out_dir is not None:
         write_check(out_dir, check)
     return check
 
 
-def _reference_quality(scene, gb, kind, technique, theirs, ours, tol, samples) -> dict | None:
-    """MAE of theirs and ours against the ray-traced reference (visibility only)."""
+def _auto_sampling(samplers, theirs, tol, defined, rows, progress, tried) -> tuple | None:
+    """The best (Sampling, result) over every standard MSAA count, resolve and row order."""
+    options = []
+    for n in SAMPLE_COUNTS[1:]:
+        for r in dict.fromkeys((rows, "bottom" if rows == "top" else "top")):
+            options.append(Sampling(n, None, r))
+            options += [Sampling(n, k, r) for k in range(n)]
+    iterator = options
+    if progress:
+        from tqdm.auto import tqdm
+
+        iterator = tqdm(options, desc="trying MSAA resolves", unit="resolve")
+    best = None
+    for s in iterator:
+        r = buffer_difference(theirs, samplers.resolved(s), tol, defined)
+        tried.append({"samples": s.samples, "resolve": s.resolve, "rows": s.rows, **difference_summary(r)})
+        if best is None or (r["fraction"], r["mae"]) < (best[1]["fraction"], best[1]["mae"]):
+            best = (s, r)
+    tried.sort(key=lambda t: (t["fraction"], t["mae"] if t["mae"] is not None else math.inf))
+    del tried[5:]
+    return best
+
+
+def _reference_quality(scene, gb, kind, technique, theirs, ours, tol, samples, defined) -> dict | None:
+    """MAE of theirs and ours against the ray-traced reference (visibility only), on the
+    covered pixels they define."""
     if kind != "visibility" or samples == 0:
         return None
     try:
         import embreex  # noqa: F401
     except ImportError:
         return {"skipped": "the ray-traced reference needs embreex: pip install shadowlab[oracle]"}
-    mask = gb.mask
+    mask = gb.mask & defined
     if not mask.any():
-        return {"skipped": "the camera sees no surface: there is no shadow to compare with the reference"}
+        return {"skipped": "the camera sees no surface they define: there is no shadow to compare with the reference"}
     if not np.isfinite(theirs[mask]).any():
         return {"skipped": "their buffer has no finite value on a surface the camera sees"}
     n = 1 if technique in HARD_TECHNIQUES else int(samples)

@@ -18,10 +18,39 @@ class CheckResult:
     ours: np.ndarray
     signed: np.ndarray
     lines: list = field(default_factory=list)
+    defined: np.ndarray | None = None
 
     @property
     def exit_status(self) -> int:
         return 0 if self.agree else 1
+
+    @property
+    def verdict(self) -> str:
+        """'agree' or 'differ'."""
+        return self.report["verdict"]
+
+    @property
+    def fraction(self) -> float:
+        """Fraction of the defined pixels that differ by more than the tolerance."""
+        return self.report["result"]["fraction"]
+
+    @property
+    def fractions(self) -> dict:
+        """The difference's numbers: fraction, count, total (defined pixels), excluded, mae, max_abs."""
+        return dict(self.report["result"])
+
+    @property
+    def causes(self) -> list:
+        """The likely causes, best first (each {cause, summary, hint, fraction_if_fixed})."""
+        return list(self.report["likely_causes"])
+
+    @property
+    def excluded_pixels(self) -> int:
+        """Pixels left out as undefined (their mask, NaN, too dark to carry a ratio)."""
+        return self.report["excluded_pixels"]
+
+    def __str__(self) -> str:
+        return "\n".join(self.lines)
 
 
 def percent(x: float) -> str:
@@ -51,8 +80,25 @@ def verdict_lines(report: dict) -> list:
             lines.append(f"      runner-up {_conv_name(runner['convention'])}: {percent(runner['fraction'])} differ")
     elif conv["given"]:
         lines.append(f"convention: {','.join(conv['given'])}")
+    samp = report.get("sampling") or {}
+    if samp.get("samples", 1) > 1 or samp.get("auto"):
+        how = "auto: best sampling" if samp.get("auto") else "sampling"
+        lines.append(f"{how}: theirs as {samp['description']} (--samples {samp['samples']} --resolve "
+                     f"{samp['resolve']})")
+    light = report.get("their_light")
+    if light:
+        lines.append(f"light camera: theirs, from {light['path']}")
+    shaded = report.get("shaded")
+    if shaded:
+        lines.append(f"shaded: visibility = {report['theirs']['path']} / {shaded['unshadowed']} in linear radiance "
+                     f"({shaded['encoding']})")
+    if report.get("excluded_pixels"):
+        by = {"mask": "masked out", "nan": "NaN", "too_dark": "unshadowed too dark to carry a ratio"}
+        parts = [f"{n} {by.get(k, k)}" for k, n in report["excluded_by"].items() if n]
+        lines.append(f"excluded: {report['excluded_pixels']} undefined pixels left out of every figure "
+                     f"({'; '.join(parts)})")
     verdict = "AGREE" if report["verdict"] == "agree" else "DIFFER"
-    lines.append(f"verdict: {verdict}: {r['count']} of {r['total']} pixels ({percent(r['fraction'])}) differ by more "
+    lines.append(f"verdict: {verdict}: {r['count']} of {r['total']} {'defined ' if report.get('excluded_pixels') else ''}pixels ({percent(r['fraction'])}) differ by more "
                  f"than {report['tolerance']:g} (allowed {percent(report['max_fraction'])}); mean |diff| "
                  f"{r['mae']:.3g}, max {r['max_abs']:.3g}")
     if r["count"]:

@@ -1,0 +1,185 @@
+"""Multisampling and sub-pixel offsets: shadowlab's camera buffers rendered at the sample
+positions of an N x MSAA render, resolved as the engine resolved them, and the continuous
+sub-pixel shift that best explains their buffer.
+
+Sample positions (:data:`STANDARD_SAMPLE_POSITIONS`) are the standard ones of Direct3D 11
+(``D3D11_STANDARD_MULTISAMPLE_PATTERN``) and Vulkan (``standardSampleLocations``), the same
+table: offsets from the pixel centre in 1/16 pixel, x to the right, y down (framebuffer
+coordinates with the origin at the top left). A buffer stored with row 0 at the bottom (GL
+window coordinates, ``--convention rows=bottom``) measures y upwards, so its sample
+positions are the table's mirrored in y once the rows are flipped (docs/conventions.md).
+
+Each sample is a real render: the scene rasterized (and, for visibility, the G-buffer
+interpolated and the technique evaluated) with the camera projection moved by a sub-pixel
+offset (:func:`~.renders.shift_matrix`), so pixel centres fall on the sample positions;
+visibility is evaluated per sample (sample-rate shading). A resolve is the mean of the
+samples (``average``) or one of them (``sample=K``).
+"""
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...vocab.errors import ParameterError
+from ...core.buffers import GBuffer, interpolate
+from ...core.raster import rasterize
+from ...core.techniques import visibility
+from .renders import shift_matrix
+
+# 1/16 pixel: the unit of the standard sample positions and of the sub-pixel shift estimate.
+SUBPIXEL = 16
+#: (dx, dy) of each sample from the pixel centre in 1/16 px, x right, y down (D3D11 / Vulkan).
+STANDARD_SAMPLE_POSITIONS = {
+    1: ((0, 0),),
+    2: ((4, 4), (-4, -4)),
+    4: ((-2, -6), (6, -2), (-6, 2), (2, 6)),
+    8: ((1, -3), (-1, 3), (5, 1), (-3, -5), (-5, 5), (-7, -1), (3, 7), (7, -7)),
+    16: ((1, 1), (-1, -3), (-3, 2), (4, -1), (-5, -2), (2, 5), (5, 3), (3, -5), (-2, 6), (0, -7), (-4, -6),
+         (-6, 4), (-8, 0), (7, -4), (6, 7), (-7, -8)),
+}
+SAMPLE_COUNTS = tuple(STANDARD_SAMPLE_POSITIONS)
+RESOLVES = ("average", "sample=K")
+# The shift search: a grid of this step (px) over [-1/2, 1/2]^2, then halved down to 1/16 px.
+COARSE_STEP_16THS = 4
+
+
+@dataclass(frozen=True)
+class Sampling:
+    """How their camera buffer was sampled: ``samples`` per pixel at the standard positions,
+    resolved by averaging (``sample`` None) or by keeping sample ``sample``; ``rows`` is the
+    row order the positions are measured in ('top': y down, 'bottom': y up)."""
+
+    samples: int = 1
+    sample: int | None = None
+    rows: str = "top"
+
+    @property
+    def resolve(self) -> str:
+        return "average" if self.sample is None else f"sample={self.sample}"
+
+    def offsets(self) -> list:
+        """(dx, dy) of the samples used, in 1/16 px in shadowlab's image (x right, y down)."""
+        flip = -1 if self.rows == "bottom" else 1
+        table = STANDARD_SAMPLE_POSITIONS[self.samples]
+        chosen = table if self.sample is None else (table[self.sample],)
+        return [(dx, flip * dy) for dx, dy in chosen]
+
+    def describe(self) -> str:
+        if self.samples == 1:
+            return "one sample at the pixel centre"
+        axis = "y up, as GL window coordinates" if self.rows == "bottom" else "y down, as D3D/Vulkan"
+        if self.sample is None:
+            return f"a {self.samples}x MSAA render resolved by averaging its samples (standard positions, {axis})"
+        dx, dy = STANDARD_SAMPLE_POSITIONS[self.samples][self.sample]
+        return (f"one sample of a {self.samples}x MSAA render (sample {self.sample} at ({dx:+d}/16, {dy:+d}/16) px "
+                f"from the pixel centre, {axis})")
+
+    def tokens(self) -> list:
+        """The check flags that select this sampling."""
+        return [] if self.samples == 1 else ["--samples", str(self.samples), "--resolve", self.resolve]
+
+
+def parse_sampling(samples, resolve, rows: str = "top") -> Sampling:
+    """``--samples N`` (1, 2, 4, 8 or 16) and ``--resolve average|sample=K`` -> :class:`Sampling`."""
+    if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or int(samples) not in SAMPLE_COUNTS:
+        raise ParameterError(f"--samples must be one of {', '.join(map(str, SAMPLE_COUNTS))} (the standard MSAA "
+                             f"sample counts), got {samples!r}")
+    n = int(samples)
+    text = "average" if resolve is None else str(resolve).strip().lower()
+    if text == "average":
+        return Sampling(n, None, rows)
+    if text.startswith("sample="):
+        k = text.split("=", 1)[1].strip()
+        if not k.isdigit() or int(k) >= n:
+            raise ParameterError(f"--resolve sample=K needs an integer K in [0, {n - 1}] for --samples {n}, "
+                                 f"got '{resolve}'")
+        return Sampling(n, int(k), rows)
+    raise ParameterError(f"--resolve must be 'average' or 'sample=K', got '{resolve}'")
+
+
+class CameraSamples:
+    """shadowlab's camera buffer of ``kind`` ('depth' or 'visibility') rendered at sub-pixel
+    sample offsets, each rendered once (cached by its offset in 1/16 px)."""
+
+    def __init__(self, kind: str, scene, sm, technique: str, params: dict):
+        self.kind, self.scene, self.sm, self.technique, self.params = kind, scene, sm, technique, params
+        self._cache = {}
+
+    def at(self, dx16: int, dy16: int) -> np.ndarray:
+        """The buffer (H, W) float64 with each pixel sampled at (dx16, dy16)/16 px from its
+        centre (x right, y down): the image moved by minus that offset."""
+        key = (int(dx16), int(dy16))
+        if key not in self._cache:
+            self._cache[key] = self._render(-key[0] / SUBPIXEL, -key[1] / SUBPIXEL)
+        return self._cache[key]
+
+    def shifted(self, du16: int, dv16: int) -> np.ndarray:
+        """The buffer with the image moved by (du16, dv16)/16 px (u right, v down)."""
+        return self.at(-du16, -dv16)
+
+    def _render(self, du: float, dv: float) -> np.ndarray:
+        scene, cam = self.scene, self.scene.camera
+        tris = scene.triangles()
+        view = cam.view_from_world
+        proj = shift_matrix(du, dv, cam.width, cam.height) @ cam.clip_from_view
+        raster = rasterize(tris, view, proj, cam.width, cam.height)
+        if self.kind == "depth":
+            return raster.depth.astype(np.float64)
+        tid = raster.triangle_id
+        position, normal, geometric_normal = interpolate(tid, tris, scene.corner_normals(), view, proj)
+        mask = tid >= 0
+        mesh_id = np.where(mask, scene.triangle_mesh_id()[np.maximum(tid, 0)], -1).astype(np.int32)
+        albedo = np.where(mask[..., None], scene.albedos()[np.maximum(mesh_id, 0)], 0.0).astype(np.float32)
+        gb = GBuffer(position=position, normal=normal, geometric_normal=geometric_normal, albedo=albedo,
+                     depth=raster.depth, linear_depth=raster.linear_depth, triangle_id=tid, mesh_id=mesh_id,
+                     mask=mask, eye=np.asarray(cam.eye, dtype=np.float64), view_from_world=view,
+                     clip_from_view=proj, scene_digest=scene.digest)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return visibility(gb, self.sm, self.technique, **self.params).astype(np.float64)
+
+    def resolved(self, sampling: Sampling) -> np.ndarray:
+        """The N x MSAA buffer resolved as ``sampling`` says (the mean of its samples or one)."""
+        offsets = sampling.offsets()
+        out = np.zeros_like(self.at(*offsets[0]))
+        for dx, dy in offsets:
+            out += self.at(dx, dy)
+        return out / len(offsets)
+
+
+def find_shift(render, score) -> tuple:
+    """The sub-pixel shift (du16, dv16) in 1/16 px, within [-8, 8]^2, that minimises
+    ``score(render(du16, dv16))`` (a tuple, compared in order): a 5 x 5 grid of step 1/4
+    px, then 3 x 3 grids of steps 1/8 and 1/16 around the best. Returns (shift, its score)."""
+    scores = {}
+
+    def visit(du, dv):
+        if max(abs(du), abs(dv)) <= SUBPIXEL // 2 and (du, dv) not in scores:
+            scores[(du, dv)] = score(render(du, dv))
+
+    step = COARSE_STEP_16THS
+    for du in range(-SUBPIXEL // 2, SUBPIXEL // 2 + 1, step):
+        for dv in range(-SUBPIXEL // 2, SUBPIXEL // 2 + 1, step):
+            visit(du, dv)
+    while step > 1:
+        step //= 2
+        bu, bv = min(scores, key=lambda k: (scores[k], abs(k[0]) + abs(k[1])))
+        for du in (bu - step, bu, bu + step):
+            for dv in (bv - step, bv, bv + step):
+                visit(du, dv)
+    best = min(scores, key=lambda k: (scores[k], abs(k[0]) + abs(k[1])))
+    return best, scores[best]
+
+
+def matching_sample(offset16: tuple) -> list:
+    """The MSAA samples whose standard position is ``offset16`` (dx, dy in 1/16 px, shadowlab's
+    image, y down): [Sampling, ...] for both row orders, fewer samples first."""
+    out = []
+    for n in SAMPLE_COUNTS[1:]:
+        for rows, flip in (("top", 1), ("bottom", -1)):
+            for k, (dx, dy) in enumerate(STANDARD_SAMPLE_POSITIONS[n]):
+                if (dx, flip * dy) == tuple(offset16):
+                    out.append(Sampling(n, k, rows))
+    return out
