@@ -40,7 +40,8 @@ from ..measure.raytrace import RayCaster
 from ..measure.reference import reference_visibility
 from ..measure.refshading import BRDFS, approximation_summary, reference_shading
 from ..measure.plots import error_picture
-from ..measure.report import Sweep, plan_runs, run_compare, write_compare
+from ..measure.report import Sweep, add_theirs, plan_runs, run_compare, write_compare
+from ..measure.oracle import their_visibility
 from .common import (add_out, add_scene, add_set, add_threads, apply_threads, check_finite, check_out, parse_set,
                      parse_value, say)
 
@@ -202,9 +203,24 @@ def cmd_compare(args):
         for name in args.contact.split("@"):
             if name not in names:
                 raise ParameterError(f"--contact: no mesh named '{name}' (meshes: {', '.join(names)})")
+    theirs = None
+    if args.theirs is not None and (args.name or "theirs") in [r.label for r in runs]:
+        raise ParameterError(f"--name '{args.name or 'theirs'}' is already the label of a run: choose another")
+    if args.theirs is not None:
+        # Read and checked before anything is rendered or traced.
+        theirs = their_visibility(scene, args.theirs, kind=args.theirs_kind, unshadowed=args.unshadowed,
+                                  encoding=args.encoding, mask=args.mask, conventions=args.convention)
+    else:
+        for flag, value in (("--mask", args.mask), ("--name", args.name), ("--unshadowed", args.unshadowed),
+                            ("--encoding", args.encoding), ("--convention", args.convention),
+                            ("--theirs-kind", args.theirs_kind if args.theirs_kind != "visibility" else None)):
+            if value is not None:
+                raise ParameterError(f"{flag} applies to --theirs FILE (another renderer's buffer)")
     t0 = time.perf_counter()
     res = run_compare(scene, runs, samples=args.samples, seed=args.seed, progress=not args.no_progress, line=line,
                       contact=args.contact)
+    if theirs is not None:
+        add_theirs(res, theirs[0], name=args.name or "theirs", reference=args.theirs_reference, source=theirs[1])
     names = write_compare(args.out, res)
     say(f"compare: {len(runs)} runs in {time.perf_counter() - t0:.1f} s, "
         f"reference {res['reference_stats']['soft']['rays_per_second'] / 1e6:.2f} M rays/s -> {args.out} "
@@ -250,4 +266,16 @@ def register(subparsers) -> None:
     p.add_argument("--line", metavar="R0,C0,R1,C1", help="penumbra-profile line in pixels (default: automatic)")
     p.add_argument("--contact", metavar="CASTER[@RECEIVER]", help="meshes of the contact-gap measurement "
                                                                   "(default: automatic)")
+    p.add_argument("--theirs", metavar="FILE", help="another renderer's buffer, measured as a row of the report and "
+                   "a panel of the contact sheet")
+    p.add_argument("--theirs-kind", default="visibility", choices=("visibility", "shaded"),
+                   help="visibility (1 = lit, default) or shaded (with --unshadowed: visibility = lit / unlit)")
+    p.add_argument("--theirs-reference", default="hard", choices=("hard", "soft"),
+                   help="the reference their row is measured against (default hard)")
+    p.add_argument("--unshadowed", metavar="FILE", help="--theirs-kind shaded: the same view without shadows")
+    p.add_argument("--encoding", help="--theirs-kind shaded: srgb (default), linear or gamma=G")
+    p.add_argument("--mask", metavar="FILE", help="don't-care mask of --theirs (non-zero = defined)")
+    p.add_argument("--convention", action="append", metavar="TOKEN",
+                   help="conventions of --theirs: rows=top|bottom, inverted, channel=R|G|B|A")
+    p.add_argument("--name", help="label of their row (default: theirs)")
     p.set_defaults(func=cmd_compare)

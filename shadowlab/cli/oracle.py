@@ -45,7 +45,9 @@ def cmd_check(args) -> int:
         warnings.warn(f"--theirs: {problem}", ShadowlabWarning)  # printed after the verdict
     result = run_check(scene, args.theirs, technique=args.technique, kind=args.kind, conventions=args.convention,
                        auto=args.auto, array=args.array, overrides=overrides, tolerance=args.tolerance,
-                       max_fraction=args.max_fraction, reference_samples=args.reference_samples, out_dir=args.out)
+                       max_fraction=args.max_fraction, reference_samples=args.reference_samples, out_dir=args.out,
+                       mask=args.mask, unshadowed=args.unshadowed, encoding=args.encoding, samples=args.samples,
+                       resolve=args.resolve, their_light=args.their_light, progress=not args.no_progress)
     for line in result.lines:
         say(line)
     say(f"wrote {args.out}/{CHECK_JSON_NAME}, {args.out}/{CHECK_PNG_NAME}")
@@ -67,15 +69,26 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("check", help="compare another renderer's buffer with shadowlab's; exit 0 agree, "
                               "1 differ, 2 bad input")
     add_scene(p, help=SCENE_HELP + " both renderers drew")
-    p.add_argument("--theirs", required=True, help="their buffer: .npy, .npz, .png (8/16-bit), .tif/.tiff, .exr")
+    p.add_argument("--theirs", required=True, help="their buffer: .npy, .npz, .png (8/16-bit), .tif/.tiff, .exr "
+                   "(--kind shaded: their image lit with shadows)")
     add_technique(p, help="shadowlab technique to compare with (default: hard)")
     p.add_argument("--kind", default="visibility", choices=KINDS,
-                   help="visibility (1 = lit), depth (camera window depth) or shadow_map (light depth); "
-                        "default visibility")
+                   help="visibility (1 = lit), depth (camera window depth), shadow_map (light depth) or shaded "
+                        "(colour with shadows, with --unshadowed: visibility = lit / unlit); default visibility")
+    p.add_argument("--mask", metavar="FILE", help="don't-care mask, their buffer's size and row order: non-zero = "
+                   "defined; undefined pixels (and NaN) are left out of every figure")
+    p.add_argument("--unshadowed", metavar="FILE", help="--kind shaded: the same view rendered without shadows")
+    p.add_argument("--encoding", help="--kind shaded: colour encoding srgb (default), linear or gamma=G")
+    p.add_argument("--samples", type=int, help="their camera buffer is an N x MSAA render (1, 2, 4, 8, 16; "
+                   "standard D3D/Vulkan sample positions)")
+    p.add_argument("--resolve", help="how their MSAA buffer was resolved: average (default) or sample=K")
+    p.add_argument("--their-light", metavar="FILE", help="their light camera (JSON: view_from_world and "
+                   "clip_from_view, or type + fov_y_deg/half_extent + near/far): shadowlab's map uses it")
     p.add_argument("--convention", action="append", metavar="TOKEN",
                    help="their conventions, repeatable or comma-separated: rows=top|bottom, range=01|ndc, "
                         "reversed-z, encoding=window|linear|linear01, inverted, channel=R|G|B|A")
-    p.add_argument("--auto", action="store_true", help="try the plausible conventions, report the best fit and "
+    p.add_argument("--auto", action="store_true", help="try the plausible conventions (and, when none fits, the "
+                   "MSAA sample counts and resolves), report the best fit and "
                    "judge with it")
     p.add_argument("--array", help="array name in an .npz, or channel name in an .exr")
     add_set(p)
@@ -89,4 +102,5 @@ def register(subparsers) -> None:
                         f"1 ray); 0 skips it (default {DEFAULT_REFERENCE_SAMPLES})")
     add_out(p, default="shadowlab-check", help="folder for check.json and check.png (default: shadowlab-check)")
     add_threads(p)
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_check)

@@ -139,7 +139,7 @@ def contact_sheet(res, runs, path, title):
         if i >= len(cells):
             continue
         label, vis, err, caption = cells[i]
-        ax_top.imshow(_thumb(to_srgb8(shade(scene, gb, vis))))
+        ax_top.imshow(_thumb(to_srgb8(shade(scene, gb, np.nan_to_num(vis, nan=1.0)))))  # NaN: undefined
         ax_top.set_title(label, fontsize=10)
         if err is None:
             ax_bot.text(0.5, 0.5, f"the truth of the soft techniques\n({', '.join(SOFT_TECHNIQUES)})",

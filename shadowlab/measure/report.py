@@ -251,6 +251,40 @@ def run_compare(scene, runs, samples: int = 256, seed: int = 0, progress: bool =
             "runs": results}
 
 
+def add_theirs(res, vis, name: str = "theirs", reference: str = "hard", source: dict | None = None) -> dict:
+    """Measure another renderer's visibility like every technique and append it to
+    ``res['runs']`` (a :func:`run_compare` result) as a row of report.md/report.json and a
+    panel of the contact sheet.
+
+    Args:
+        vis: (H, W) visibility in shadowlab's conventions, NaN where undefined (their mask,
+            too dark to carry a ratio): those pixels are left out of every metric.
+        name: the row's label; reference: 'hard' or 'soft', the reference it is measured against.
+        source: what the buffer is (paths, kind, excluded pixels), recorded in report.json.
+    """
+    gb, sm = res["gb"], res["sm"]
+    vis = np.asarray(vis, dtype=np.float64)
+    if vis.shape != gb.mask.shape:
+        raise ParameterError(f"--theirs: shape {vis.shape} does not match the camera image {gb.mask.shape}")
+    if reference not in ("hard", "soft"):
+        raise ParameterError(f"--theirs-reference must be 'hard' or 'soft', got '{reference}'")
+    if any(r["label"] == name for r in res["runs"]):
+        raise ParameterError(f"--name '{name}' is already the label of a run: choose another")
+    refs = {"hard": res["reference_hard"], "soft": res["reference_soft"]}
+    other = "soft" if reference == "hard" else "hard"
+    m = metrics.compare(vis, refs[reference], gb, sm, line=res["line"])
+    m_other = metrics.compare(vis, refs[other], gb, sm)
+    ck = res["contact_kwargs"]
+    gap = metrics.contact_gap(vis, refs[reference], gb, sm=sm, **ck) if ck else None
+    row = {"label": name, "technique": "theirs", "sweep": None, "value": None, "overrides": {}, "params": {},
+           "reference": reference, "seconds": None, "metrics": m,
+           "vs_other_reference": {"reference": other, "mae": m_other["mae"], "acne": m_other["acne"],
+                                  "leak": m_other["leak"]},
+           "contact_gap": gap, "warnings": [], "vis": vis, "theirs": source or {}}
+    res["runs"].append(row)
+    return row
+
+
 # ---------------------------------------------------------------------------------------
 # Writing
 
@@ -329,7 +363,7 @@ def report_markdown(res, files) -> str:
                      f"{num(m['rmse'])} | {num(m['penumbra_mae'])} | {num(m['edge_mae'])} | "
                      f"{pct(m['edge_misclassified'])} | {gap} | {gap_tex} | "
                      f"{num(m.get('penumbra_width'))} | {num(r['vs_other_reference']['mae'])} | "
-                     f"{r['seconds'] * 1e3:.1f} |")
+                     f"{'theirs' if r['seconds'] is None else format(r['seconds'] * 1e3, '.1f')} |")
     base = res["runs"]
     if base and base[0]["metrics"]["acne_by_ndotl"]:
         bins = base[0]["metrics"]["acne_by_ndotl"]
@@ -361,7 +395,8 @@ def report_markdown(res, files) -> str:
               "does not shadow the strip at all; 'hidden': the camera does not see the receiver at the caster's foot); "
               "texels = gap / shadow-map texel width at the foot.",
               "* penumbra width: 10%-90% transition distance along the profile line.",
-              "* time: the technique's visibility call only.", "", "## Figures", ""]
+              "* time: the technique's visibility call only ('theirs': a row from another renderer's buffer, "
+              "`compare --theirs`; its undefined pixels are left out of every metric).", "", "## Figures", ""]
     lines += [f"![{name}]({name})" for name in files if name.endswith(".png")]
     return "\n".join(lines) + "\n"
 

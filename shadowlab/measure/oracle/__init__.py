@@ -31,7 +31,11 @@ Modules, one concern each, each importing only the ones listed before it:
   :class:`BufferFileError`);
 * ``conventions``: their conventions and the conversion into shadowlab's;
 * ``difference``: the per-pixel difference of two buffers (:func:`buffer_difference`);
+* ``inputs``: their don't-care mask and visibility from a shaded pair (lit / unlit);
 * ``renders``: shadowlab's buffer of each kind and the sub-texel-shifted alternatives;
+* ``msaa``: the standard MSAA sample positions, shadowlab's camera buffers rendered at them
+  and resolved, and the continuous sub-pixel shift search;
+* ``lightcam``: their light camera (``--their-light``) and the light cameras engines fit;
 * ``export``: scene.glb, scene.obj and cameras.json;
 * ``where``: where the differing pixels are (:func:`regions`, from the masks of
   ``shadowlab.measure.masks``);
@@ -47,11 +51,14 @@ the ray-traced reference); never front ends. Nothing in the package imports this
 from __future__ import annotations
 
 from .causes import likely_causes
-from .check import DEFAULT_MAX_FRACTION, DEFAULT_REFERENCE_SAMPLES, DEFAULT_TOLERANCE, KINDS, run_check
+from .check import DEFAULT_MAX_FRACTION, DEFAULT_REFERENCE_SAMPLES, DEFAULT_TOLERANCE, KINDS, run_check, their_visibility
 from .conventions import Convention, DepthFrame, parse_convention, plausible_conventions, select_channel, to_shadowlab
 from .difference import buffer_difference
 from .export import export_description, export_scene, load_exported_triangles, sample_patterns
-from .files import BufferFileError, LoadedBuffer, load_buffer
+from .files import BufferFileError, LoadedBuffer, buffer_from_array, load_buffer
+from .inputs import ENCODINGS, load_mask, parse_encoding, to_linear, visibility_from_shaded
+from .lightcam import LightFileError, fit_near_far, load_their_light
+from .msaa import SAMPLE_COUNTS, STANDARD_SAMPLE_POSITIONS, CameraSamples, Sampling, find_shift, parse_sampling
 from .pictures import check_image, write_check
 from .where import regions, where_summary
 from .renders import our_buffer, shift_matrix, shifted_shadow_map
@@ -62,4 +69,7 @@ __all__ = ["export_scene", "export_description", "load_exported_triangles", "sam
            "buffer_difference", "regions", "where_summary", "likely_causes", "run_check", "CheckResult",
            "verdict_lines", "write_check", "check_image", "BufferFileError", "shift_matrix", "shifted_shadow_map",
            "our_buffer", "plausible_conventions", "DEFAULT_MAX_FRACTION", "DEFAULT_REFERENCE_SAMPLES",
-           "DEFAULT_TOLERANCE", "KINDS"]
+           "DEFAULT_TOLERANCE", "KINDS", "their_visibility", "buffer_from_array", "ENCODINGS", "load_mask",
+           "parse_encoding", "to_linear", "visibility_from_shaded", "LightFileError", "fit_near_far",
+           "load_their_light", "SAMPLE_COUNTS", "STANDARD_SAMPLE_POSITIONS", "CameraSamples", "Sampling",
+           "find_shift", "parse_sampling"]

@@ -300,6 +300,28 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
     return check
 
 
+def their_visibility(scene, theirs_path, kind: str = "visibility", unshadowed=None, encoding=None, mask=None,
+                     conventions=(), array=None, loaded: LoadedBuffer | None = None) -> tuple:
+    """Another renderer's visibility for ``compare --theirs``: (vis (H, W) float64 in shadowlab's
+    conventions with NaN where undefined, description dict). ``kind`` 'visibility' or 'shaded'
+    (lit / unlit as in :func:`run_check`); ``mask`` and NaN mark undefined pixels."""
+    if kind not in ("visibility", "shaded"):
+        raise ParameterError(f"--theirs-kind must be 'visibility' or 'shaded', got '{kind}'")
+    conv, _ = parse_convention(conventions)
+    loaded, raw, undefined, _, shaded = _read_theirs(scene, kind, theirs_path, array, loaded, unshadowed, None,
+                                                     encoding, mask)
+    vis = to_shadowlab(raw, conv, "visibility", None, loaded.path)
+    _check_shape(vis, "visibility", scene, loaded.path)
+    defined = _defined(undefined, conv.rows)
+    if not defined.any():
+        raise BufferFileError(f"{loaded.path}: no defined pixel (all masked out or NaN): nothing to measure")
+    info = {"path": loaded.path, "kind": kind, "convention": conv.tokens(), "shaded": shaded,
+            "mask": None if mask is None or isinstance(mask, np.ndarray) else str(mask),
+            "excluded_pixels": int((~defined).sum()),
+            "excluded_by": {k: int(m.sum()) for k, m in undefined.items() if m is not None}}
+    return np.where(defined, vis, np.nan), info
+
+
 def _auto_sampling(samplers, theirs, tol, defined, rows, progress, tried) -> tuple | None:
     """The best (Sampling, result) over every standard MSAA count, resolve and row order."""
     options = []

@@ -236,3 +236,16 @@ def load_buffer(path, array: str | None = None, kind: str = "visibility", max_va
                               f"got shape {data.shape}")
     return LoadedBuffer(data=data, path=str(path), encoding=suffix[1:], quantum=quantum, array=chosen,
                         channels=names)
+
+
+def buffer_from_array(array, path: str = "<array>") -> LoadedBuffer:
+    """An in-memory buffer (what :func:`load_buffer` returns for a file): float arrays as they
+    are, unsigned integers scaled to [0, 1] (quantum 1 / max), booleans to 0 / 1."""
+    a = np.asarray(array)
+    if a.dtype.kind not in "biuf":
+        raise BufferFileError(f"{path}: unsupported data type {a.dtype} (use float, unsigned integer or bool)")
+    data, quantum = _normalise(a, path)
+    if data.ndim not in (2, 3, 4) or data.size == 0:
+        raise BufferFileError(f"{path}: expected a 2D image (H, W), (H, W, C) or cube faces (6, R, R), "
+                              f"got shape {data.shape}")
+    return LoadedBuffer(data=data, path=path, encoding="array", quantum=quantum)

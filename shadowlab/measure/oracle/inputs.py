@@ -19,9 +19,9 @@ from ...vocab.errors import ParameterError, closest
 from .files import BufferFileError, LoadedBuffer
 
 ENCODINGS = ("srgb", "linear", "gamma=G")
-# A ratio whose rounding uncertainty exceeds this (visibility units) cannot tell lit from
-# half-lit: the pixel is undefined. For 8-bit files (sRGB, linear) this is an unshadowed
-# value below 4/255 (docs/oracle.md, "Shaded input").
+# A ratio whose rounding uncertainty, were the pixel fully lit, exceeds this (visibility
+# units) cannot tell lit from half-lit: the pixel is undefined. For 8-bit files (sRGB,
+# linear) this is an unshadowed value below 5/255 (docs/oracle.md, "Shaded input").
 MAX_RATIO_UNCERTAINTY = 0.25
 # Below this linear radiance the unshadowed value is black: the light does not reach.
 BLACK = 1e-12
@@ -121,7 +121,10 @@ def visibility_from_shaded(lit: LoadedBuffer, unlit: LoadedBuffer, encoding: tup
         ratio = num / den
         # |d(n/d)| <= (e_n + ratio e_d) / (d - e_d): the worst error of the ratio.
         uncertainty = (ea + np.abs(ratio) * eb) / np.maximum(den - eb, 0.0)
-    too_dark = ~(den > BLACK) | ~(uncertainty <= MAX_RATIO_UNCERTAINTY)
+        # Too dark: even fully lit (lit = unlit) the ratio would be this uncertain; a floor
+        # on the unshadowed value alone (5/255 for 8-bit sRGB or linear files).
+        lit_as_unlit = 2.0 * eb / np.maximum(den - eb, 0.0)
+    too_dark = ~(den > BLACK) | ~(lit_as_unlit <= MAX_RATIO_UNCERTAINTY)
     too_dark &= np.isfinite(den) & np.isfinite(num)  # NaN is undefined on its own account
     vis = np.where(too_dark, np.nan, ratio)
     return {"visibility": vis, "uncertainty": np.where(too_dark, 0.0, np.nan_to_num(uncertainty)),

@@ -129,7 +129,8 @@ def _read(doc, where, scene, sm):
         where.fail(f"bad value: {exc}", LightFileError)
     except ShadowlabError as exc:
         # The scene's own checks name the key ('light.near: ...'): say it is this file's.
-        raise LightFileError(f"{where.source}: {str(exc).split(': ', 1)[-1]}") from None
+        message = str(exc).splitlines()[0]
+        raise LightFileError(f"{where.source}: {message[6:] if message.startswith('light.') else message}") from None
     return out, {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in doc.items()}
 
 
