@@ -44,7 +44,7 @@ def _buffer(x, what: str):
 
 
 def check(scene, theirs, kind: str = "visibility", technique: str = "hard", mask=None, *, unshadowed=None,
-          encoding=None, samples=None, resolve=None, their_light=None, params=None, auto: bool = False,
+          encoding=None, samples=None, resolve=None, sample_positions=None, their_light=None, params=None, auto: bool = False,
           tolerance=None, max_fraction=None, reference_samples: int = 0, out_dir=None, buffers=None,
           convention=None, **conventions):
     """Check another renderer's buffer against shadowlab's; returns the CheckResult.
@@ -61,7 +61,8 @@ def check(scene, theirs, kind: str = "visibility", technique: str = "hard", mask
         encoding: 'shaded': 'srgb' (default), 'linear' or 'gamma=G'; other kinds: their depth
             encoding ('window', 'linear', 'linear01', as ``--convention encoding=``).
         samples, resolve: their camera buffer is an N x MSAA render resolved by 'average' or
-            'sample=K'. their_light: a ``--their-light`` JSON file.
+            'sample=K' at the 'd3d' or 'gl' ``sample_positions``. their_light: a
+            ``--their-light`` JSON file.
         auto, tolerance, max_fraction, out_dir: as ``shadowlab check``; reference_samples: 0
             (the default) skips the ray-traced quality comparison.
         convention: ``--convention`` tokens (a string or a list); ``**conventions``: the
@@ -81,4 +82,4 @@ def check(scene, theirs, kind: str = "visibility", technique: str = "hard", mask
                      overrides=params, tolerance=tolerance, max_fraction=max_fraction,
                      reference_samples=reference_samples, out_dir=out_dir, loaded=loaded, buffers=buffers,
                      mask=mask, unshadowed=upath, loaded_unshadowed=uloaded, encoding=encoding, samples=samples,
-                     resolve=resolve, their_light=their_light)
+                     resolve=resolve, sample_positions=sample_positions, their_light=their_light)

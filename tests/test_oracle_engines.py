@@ -16,8 +16,10 @@ import pytest
 
 import shadowlab as sl
 from shadowlab.cli import main
+from shadowlab.core.buffers import GBuffer, interpolate
 from shadowlab.core.raster import rasterize
-from shadowlab.measure.oracle import (STANDARD_SAMPLE_POSITIONS, CameraSamples, LoadedBuffer, Sampling,
+from shadowlab.measure.masks import n_dot_l, outside_light_frustum, valid_pixels
+from shadowlab.measure.oracle import (STANDARD_SAMPLE_POSITIONS, LoadedBuffer, Sampling,
                                       find_shift, fit_near_far, run_check, visibility_from_shaded)
 from shadowlab.measure.oracle.inputs import eight_bit_floor
 from shadowlab.testing import assert_shadows_match
@@ -65,8 +67,6 @@ def save(world, name, array):
 
 def unlit_region(world):
     """Pixels where the light does not reach (facing away, or outside the spot's frustum)."""
-    from shadowlab.measure.masks import n_dot_l, outside_light_frustum
-
     gb, sm = world["gb"], world["sm"]
     return gb.mask & ((n_dot_l(gb, sm) <= 0) | outside_light_frustum(gb, sm))
 
@@ -88,6 +88,7 @@ def test_undefined_pixels_do_not_change_the_verdict_however_stored(world, stored
     assert any(line.startswith("excluded: ") for line in r.lines)
 
 
+@pytest.mark.slow
 def test_nan_is_undefined_without_a_mask(world):
     theirs = world["pcf"].copy()
     holes = np.zeros(theirs.shape, bool)
@@ -129,6 +130,7 @@ def lambert(world):
     return gb.albedo * cos[..., None] * 0.9
 
 
+@pytest.mark.slow
 def test_shaded_pair_is_judged_as_visibility(world):
     radiance = lambert(world)
     lit, unlit = srgb8(radiance * world["pcf"][..., None]), srgb8(radiance)
@@ -213,18 +215,41 @@ def test_one_msaa_sample_is_named_and_reproduced(world):
     assert auto.agree and auto.report["sampling"]["samples"] == 4 and auto.report["sampling"]["resolve"] == "sample=3"
 
 
+# Vulkan's standardSampleLocations for 8 samples, in [0, 1) from the pixel's top-left corner.
+VULKAN_8X = [(0.5625, 0.3125), (0.4375, 0.6875), (0.8125, 0.5625), (0.3125, 0.1875), (0.1875, 0.8125),
+             (0.0625, 0.4375), (0.6875, 0.9375), (0.9375, 0.0625)]
+
+
+def visibility_sampled_at(world, x, y, technique="hard"):
+    """Visibility with every pixel's G-buffer sampled at (x, y) in [0, 1) of the pixel (from
+    its top-left corner): the camera's projection translated by hand, then rasterized,
+    interpolated and looked up (no shadowlab.measure.oracle code)."""
+    scene, cam = world["scene"], world["scene"].camera
+    t = np.eye(4)
+    t[0, 3], t[1, 3] = -2.0 * (x - 0.5) / cam.width, 2.0 * (y - 0.5) / cam.height
+    proj = t @ cam.clip_from_view
+    tris = scene.triangles()
+    ras = rasterize(tris, cam.view_from_world, proj, cam.width, cam.height)
+    pos, nrm, geo = interpolate(ras.triangle_id, tris, scene.corner_normals(), cam.view_from_world, proj)
+    covered = ras.triangle_id >= 0
+    mesh = np.where(covered, scene.triangle_mesh_id()[np.maximum(ras.triangle_id, 0)], -1).astype(np.int32)
+    gb = GBuffer(position=pos, normal=nrm, geometric_normal=geo, albedo=np.zeros(pos.shape, np.float32),
+                 depth=ras.depth, linear_depth=ras.linear_depth, triangle_id=ras.triangle_id, mesh_id=mesh,
+                 mask=covered, eye=np.asarray(cam.eye, float), view_from_world=cam.view_from_world,
+                 clip_from_view=proj, scene_digest=scene.digest)
+    return sl.visibility(gb, world["sm"], technique, **scene.technique_params(technique)).astype(np.float64)
+
+
+@pytest.mark.slow
 def test_average_resolve_of_visibility(world):
-    """An 8x supersampled visibility (per-sample G-buffer and technique, averaged) agrees with
+    """An 8x MSAA visibility (per-sample shading at Vulkan's positions, averaged) agrees with
     --samples 8 --resolve average and not with one sample per pixel."""
-    scene, sm = world["scene"], world["sm"]
-    params = scene.technique_params("hard")
-    samples = CameraSamples("visibility", scene, sm, "hard", params)
-    mean = np.mean([samples.at(dx, dy) for dx, dy in STANDARD_SAMPLE_POSITIONS[8]], axis=0)
+    mean = np.mean([visibility_sampled_at(world, x, y) for x, y in VULKAN_8X], axis=0)
     r = run(world, mean, technique="hard", samples=8)
-    assert r.agree and r.report["sampling"]["resolve"] == "average"
+    assert r.agree and r.report["sampling"]["resolve"] == "average" and r.report["result"]["max_abs"] < 1e-6
     assert not run(world, mean, technique="hard").agree
     assert Sampling(8).offsets() == list(STANDARD_SAMPLE_POSITIONS[8])
-    assert Sampling(2, 0, "bottom").offsets() == [(4, -4)]
+    assert Sampling(2, 0, "gl").offsets() == [(4, -4)]
 
 
 # ---------------------------------------------------------------------------------------
@@ -270,6 +295,7 @@ def test_their_light_file_matrices_and_frustum(world):
     assert status == 0
 
 
+@pytest.mark.slow
 def test_their_light_for_visibility(world):
     """Their visibility from their light camera (another fov): agrees with --their-light."""
     scene = world["scene"]
@@ -281,6 +307,57 @@ def test_their_light_for_visibility(world):
     f.write_text(json.dumps({"type": "spot", "fov_y_deg": 55.0, "near": 2.0, "far": 20.0}))
     assert run(world, their_vis, their_light=str(f)).agree
     del scene
+
+
+# ---------------------------------------------------------------------------------------
+# compare --theirs
+
+
+@pytest.mark.slow
+def test_compare_puts_their_buffer_in_the_report(world, tmp_path):
+    """Their buffer (shadowlab's own pcf, saved) is a row with the same metrics as the pcf
+    row compare computes itself; a mask removes exactly its pixels from the row."""
+    import imageio.v3 as iio
+
+    vis = save(world, "their_pcf.npy", world["pcf"].astype(np.float32))
+    common = ["compare", str(world["path"]), "--samples", "4", "--techniques", "hard,pcf", "--sweep", "none",
+              "--no-progress", "--theirs", vis, "--theirs-reference", "soft"]
+    out = tmp_path / "cmp"
+    assert main(common + ["--out", str(out), "--name", "engine"]) == 0
+    report = json.loads((out / "report.json").read_text())
+    rows = {r["label"]: r for r in report["runs"]}
+    assert rows["engine"]["technique"] == "theirs" and rows["engine"]["seconds"] is None
+    for key in ("pixels", "acne", "leak", "mae", "edge_mae", "penumbra_mae"):
+        assert rows["engine"]["metrics"][key] == rows["pcf"]["metrics"][key], key
+    assert rows["engine"]["contact_gap"] == rows["pcf"]["contact_gap"]
+    md = (out / "report.md").read_text()
+    assert "| engine | soft |" in md
+    sheet = iio.imread(out / "contact_sheet.png")
+    # The mask: the top 16 rows undefined; the row measures the others only.
+    mask = np.ones(world["pcf"].shape, np.uint8)
+    mask[:16] = 0
+    m = save(world, "mask.npy", mask)
+    out2 = tmp_path / "cmp_mask"
+    assert main(common + ["--out", str(out2), "--mask", m]) == 0
+    rep2 = json.loads((out2 / "report.json").read_text())
+    row = next(r for r in rep2["runs"] if r["label"] == "theirs")
+    pcf = next(r for r in rep2["runs"] if r["label"] == "pcf")
+    valid, _ = valid_pixels(world["pcf"], world["pcf"], world["gb"], world["sm"])
+    assert row["metrics"]["pixels"] == pcf["metrics"]["pixels"] - int(valid[:16].sum())
+    assert row["theirs"]["excluded_pixels"] == 16 * mask.shape[1]
+    assert sheet.shape == iio.imread(out2 / "contact_sheet.png").shape
+
+
+def test_compare_theirs_bad_input(world, tmp_path, capsys):
+    small = save(world, "cmp_small.npy", np.ones((5, 7)))
+    vis = save(world, "cmp_vis.npy", world["pcf"])
+    for args in (["--theirs", small], ["--theirs", vis, "--mask", small], ["--mask", small],
+                 ["--theirs", vis, "--name", "pcf"], ["--theirs", vis, "--theirs-kind", "shaded"]):
+        out = tmp_path / "never"
+        status = main(["compare", str(world["path"]), "--out", str(out), "--samples", "1", "--techniques", "pcf",
+                       "--sweep", "none", "--no-progress", *args])
+        err = capsys.readouterr().err.strip()
+        assert status == 2 and len(err.splitlines()) == 1 and not out.exists(), (args, err)
 
 
 # ---------------------------------------------------------------------------------------

@@ -83,9 +83,9 @@ def _image_shift_causes(kind, samplers, theirs, tolerance, defined, base_fractio
         return [{"cause": "msaa_sample", "summary": f"their buffer is {s.describe()}: theirs matches ours with the "
                  f"image moved by ({shift[0]:+d}/16, {shift[1]:+d}/16) px",
                  "hint": f"resolve the MSAA buffer by averaging its samples (or render without MSAA), or check "
-                         f"with {' '.join(s.tokens())}" + (" --convention rows=bottom" if s.rows == "bottom" else ""),
+                         f"with {' '.join(s.tokens())}",
                  "fraction_if_fixed": r["fraction"], "shift_texels": [shift[0] / SUBPIXEL, shift[1] / SUBPIXEL],
-                 "samples": s.samples, "resolve": s.resolve, "sample_rows": s.rows}]
+                 "samples": s.samples, "resolve": s.resolve, "sample_positions": s.positions}]
     return [_shift_cause(kind, shift, r, "image")]
 
 

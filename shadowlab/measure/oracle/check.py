@@ -23,7 +23,7 @@ from .export import EXPORT_VERSION
 from .files import CHANNEL_NAMES, BufferFileError, LoadedBuffer, load_buffer
 from .inputs import encoding_name, load_mask, parse_encoding, visibility_from_shaded
 from .lightcam import load_their_light
-from .msaa import SAMPLE_COUNTS, CameraSamples, Sampling, parse_sampling
+from .msaa import SAMPLE_COUNTS, SAMPLE_POSITIONS, CameraSamples, Sampling, parse_sampling
 from .pictures import write_check
 from .where import regions, where_summary
 from .renders import our_buffer
@@ -132,7 +132,7 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
               reference_samples: int = DEFAULT_REFERENCE_SAMPLES, out_dir=None, loaded: LoadedBuffer | None = None,
               buffers=None, mask=None, unshadowed=None, loaded_unshadowed: LoadedBuffer | None = None,
               encoding: str | None = None, samples: int | None = None, resolve: str | None = None,
-              their_light=None, progress: bool = False) -> CheckResult:
+              sample_positions: str | None = None, their_light=None, progress: bool = False) -> CheckResult:
     """Compare another renderer's buffer with shadowlab's and explain the difference.
 
     Args:
@@ -158,7 +158,9 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
         unshadowed, loaded_unshadowed: the unshadowed image of 'shaded' (file or loaded).
         encoding: colour encoding of 'shaded': 'srgb' (default), 'linear' or 'gamma=G'.
         samples, resolve: their camera buffer is an N x MSAA render (1, 2, 4, 8, 16)
-            resolved by 'average' or 'sample=K' (shadowlab.measure.oracle.msaa).
+            resolved by 'average' or 'sample=K' (shadowlab.measure.oracle.msaa);
+            sample_positions: 'd3d' (D3D/Vulkan, y down) or 'gl' (OpenGL, y up); default 'gl'
+            when the convention says rows=bottom, else 'd3d'.
         their_light: ``--their-light`` file: shadowlab's map is rendered with that light camera.
         progress: show a progress bar while --auto tries the MSAA resolves.
     """
@@ -175,10 +177,11 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
     if int(reference_samples) != reference_samples or reference_samples < 0:
         raise ParameterError(f"--reference-samples must be an integer >= 0, got {reference_samples!r}")
     base, fixed = parse_convention(conventions)
-    sampling_given = samples is not None or resolve is not None
-    sampling = parse_sampling(1 if samples is None else samples, resolve, base.rows)
+    sampling_given = samples is not None or resolve is not None or sample_positions is not None
+    positions = sample_positions or ("gl" if base.rows == "bottom" else "d3d")
+    sampling = parse_sampling(1 if samples is None else samples, resolve, positions)
     if sampling_given and judged not in CAMERA_KINDS:
-        raise ParameterError(f"--samples and --resolve apply to the camera image (--kind visibility, shaded or "
+        raise ParameterError(f"--samples, --resolve and --sample-positions apply to the camera image (--kind visibility, shaded or "
                              f"depth), not --kind {kind}")
     if their_light is not None and judged == "depth":
         raise ParameterError("--their-light applies to --kind visibility, shaded and shadow_map (the camera's "
@@ -253,7 +256,7 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
                               f"nothing to compare")
     sampling_tried = []
     if auto and not sampling_given and judged in CAMERA_KINDS and result["fraction"] > frac:
-        best = _auto_sampling(samplers, theirs, tolerance_for(used), defined, used.rows, progress, sampling_tried)
+        best = _auto_sampling(samplers, theirs, tolerance_for(used), defined, progress, sampling_tried)
         if best is not None and best[1]["fraction"] < result["fraction"]:
             sampling, ours = best[0], samplers.resolved(best[0])
             result = best[1]
@@ -279,7 +282,7 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
                    "mask": None if mask is None or isinstance(mask, np.ndarray) else str(mask)},
         "shaded": shaded,
         "excluded_pixels": int((~defined).sum()), "excluded_by": excluded,
-        "sampling": {"samples": sampling.samples, "resolve": sampling.resolve, "rows": sampling.rows,
+        "sampling": {"samples": sampling.samples, "resolve": sampling.resolve, "positions": sampling.positions,
                      "description": sampling.describe(), "given": bool(sampling_given),
                      "auto": bool(sampling_tried), "tried": sampling_tried},
         "their_light": light_info,
@@ -322,13 +325,13 @@ def their_visibility(scene, theirs_path, kind: str = "visibility", unshadowed=No
     return np.where(defined, vis, np.nan), info
 
 
-def _auto_sampling(samplers, theirs, tol, defined, rows, progress, tried) -> tuple | None:
-    """The best (Sampling, result) over every standard MSAA count, resolve and row order."""
+def _auto_sampling(samplers, theirs, tol, defined, progress, tried) -> tuple | None:
+    """The best (Sampling, result) over every standard MSAA count, resolve and axis (d3d, gl)."""
     options = []
     for n in SAMPLE_COUNTS[1:]:
-        for r in dict.fromkeys((rows, "bottom" if rows == "top" else "top")):
-            options.append(Sampling(n, None, r))
-            options += [Sampling(n, k, r) for k in range(n)]
+        for positions in SAMPLE_POSITIONS:
+            options.append(Sampling(n, None, positions))
+            options += [Sampling(n, k, positions) for k in range(n)]
     iterator = options
     if progress:
         from tqdm.auto import tqdm
@@ -337,7 +340,7 @@ def _auto_sampling(samplers, theirs, tol, defined, rows, progress, tried) -> tup
     best = None
     for s in iterator:
         r = buffer_difference(theirs, samplers.resolved(s), tol, defined)
-        tried.append({"samples": s.samples, "resolve": s.resolve, "rows": s.rows, **difference_summary(r)})
+        tried.append({"samples": s.samples, "resolve": s.resolve, "positions": s.positions, **difference_summary(r)})
         if best is None or (r["fraction"], r["mae"]) < (best[1]["fraction"], best[1]["mae"]):
             best = (s, r)
     tried.sort(key=lambda t: (t["fraction"], t["mae"] if t["mae"] is not None else math.inf))

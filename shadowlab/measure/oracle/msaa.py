@@ -5,9 +5,10 @@ sub-pixel shift that best explains their buffer.
 Sample positions (:data:`STANDARD_SAMPLE_POSITIONS`) are the standard ones of Direct3D 11
 (``D3D11_STANDARD_MULTISAMPLE_PATTERN``) and Vulkan (``standardSampleLocations``), the same
 table: offsets from the pixel centre in 1/16 pixel, x to the right, y down (framebuffer
-coordinates with the origin at the top left). A buffer stored with row 0 at the bottom (GL
-window coordinates, ``--convention rows=bottom``) measures y upwards, so its sample
-positions are the table's mirrored in y once the rows are flipped (docs/conventions.md).
+coordinates with the origin at the top left): ``positions='d3d'``. OpenGL drivers (Mesa's
+llvmpipe among them) use the same table in GL window coordinates, y up: ``positions='gl'``,
+the table mirrored in y in shadowlab's top-down image, whatever row order their buffer is
+saved in (docs/conventions.md).
 
 Each sample is a real render: the scene rasterized (and, for visibility, the G-buffer
 interpolated and the technique evaluated) with the camera projection moved by a sub-pixel
@@ -41,6 +42,8 @@ STANDARD_SAMPLE_POSITIONS = {
 }
 SAMPLE_COUNTS = tuple(STANDARD_SAMPLE_POSITIONS)
 RESOLVES = ("average", "sample=K")
+#: Which way the table's y axis points: 'd3d' (D3D11, Vulkan, Metal: down), 'gl' (OpenGL: up).
+SAMPLE_POSITIONS = ("d3d", "gl")
 # The shift search: a grid of this step (px) over [-1/2, 1/2]^2, then halved down to 1/16 px.
 COARSE_STEP_16THS = 4
 
@@ -48,12 +51,12 @@ COARSE_STEP_16THS = 4
 @dataclass(frozen=True)
 class Sampling:
     """How their camera buffer was sampled: ``samples`` per pixel at the standard positions,
-    resolved by averaging (``sample`` None) or by keeping sample ``sample``; ``rows`` is the
-    row order the positions are measured in ('top': y down, 'bottom': y up)."""
+    resolved by averaging (``sample`` None) or by keeping sample ``sample``; ``positions``
+    says which way the table's y axis points ('d3d': down, 'gl': up)."""
 
     samples: int = 1
     sample: int | None = None
-    rows: str = "top"
+    positions: str = "d3d"
 
     @property
     def resolve(self) -> str:
@@ -61,7 +64,7 @@ class Sampling:
 
     def offsets(self) -> list:
         """(dx, dy) of the samples used, in 1/16 px in shadowlab's image (x right, y down)."""
-        flip = -1 if self.rows == "bottom" else 1
+        flip = -1 if self.positions == "gl" else 1
         table = STANDARD_SAMPLE_POSITIONS[self.samples]
         chosen = table if self.sample is None else (table[self.sample],)
         return [(dx, flip * dy) for dx, dy in chosen]
@@ -69,33 +72,38 @@ class Sampling:
     def describe(self) -> str:
         if self.samples == 1:
             return "one sample at the pixel centre"
-        axis = "y up, as GL window coordinates" if self.rows == "bottom" else "y down, as D3D/Vulkan"
+        axis = "OpenGL positions, y up" if self.positions == "gl" else "D3D/Vulkan positions, y down"
         if self.sample is None:
-            return f"a {self.samples}x MSAA render resolved by averaging its samples (standard positions, {axis})"
+            return f"a {self.samples}x MSAA render resolved by averaging its samples ({axis})"
         dx, dy = STANDARD_SAMPLE_POSITIONS[self.samples][self.sample]
         return (f"one sample of a {self.samples}x MSAA render (sample {self.sample} at ({dx:+d}/16, {dy:+d}/16) px "
                 f"from the pixel centre, {axis})")
 
     def tokens(self) -> list:
         """The check flags that select this sampling."""
-        return [] if self.samples == 1 else ["--samples", str(self.samples), "--resolve", self.resolve]
+        return [] if self.samples == 1 else ["--samples", str(self.samples), "--resolve", self.resolve,
+                                             "--sample-positions", self.positions]
 
 
-def parse_sampling(samples, resolve, rows: str = "top") -> Sampling:
-    """``--samples N`` (1, 2, 4, 8 or 16) and ``--resolve average|sample=K`` -> :class:`Sampling`."""
+def parse_sampling(samples, resolve, positions: str = "d3d") -> Sampling:
+    """``--samples N`` (1, 2, 4, 8 or 16), ``--resolve average|sample=K`` and
+    ``--sample-positions d3d|gl`` -> :class:`Sampling`."""
+    if positions not in SAMPLE_POSITIONS:
+        raise ParameterError(f"--sample-positions must be d3d (D3D11, Vulkan, Metal: y down) or gl (OpenGL: y up), "
+                             f"got '{positions}'")
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or int(samples) not in SAMPLE_COUNTS:
         raise ParameterError(f"--samples must be one of {', '.join(map(str, SAMPLE_COUNTS))} (the standard MSAA "
                              f"sample counts), got {samples!r}")
     n = int(samples)
     text = "average" if resolve is None else str(resolve).strip().lower()
     if text == "average":
-        return Sampling(n, None, rows)
+        return Sampling(n, None, positions)
     if text.startswith("sample="):
         k = text.split("=", 1)[1].strip()
         if not k.isdigit() or int(k) >= n:
             raise ParameterError(f"--resolve sample=K needs an integer K in [0, {n - 1}] for --samples {n}, "
                                  f"got '{resolve}'")
-        return Sampling(n, int(k), rows)
+        return Sampling(n, int(k), positions)
     raise ParameterError(f"--resolve must be 'average' or 'sample=K', got '{resolve}'")
 
 
@@ -175,11 +183,11 @@ def find_shift(render, score) -> tuple:
 
 def matching_sample(offset16: tuple) -> list:
     """The MSAA samples whose standard position is ``offset16`` (dx, dy in 1/16 px, shadowlab's
-    image, y down): [Sampling, ...] for both row orders, fewer samples first."""
+    image, y down): [Sampling, ...] for both axes (d3d, gl), fewer samples first."""
     out = []
     for n in SAMPLE_COUNTS[1:]:
-        for rows, flip in (("top", 1), ("bottom", -1)):
+        for positions, flip in (("d3d", 1), ("gl", -1)):
             for k, (dx, dy) in enumerate(STANDARD_SAMPLE_POSITIONS[n]):
                 if (dx, flip * dy) == tuple(offset16):
-                    out.append(Sampling(n, k, rows))
+                    out.append(Sampling(n, k, positions))
     return out
