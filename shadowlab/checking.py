@@ -44,7 +44,8 @@ def _buffer(x, what: str):
 
 
 def check(scene, theirs, kind: str = "visibility", technique: str = "hard", mask=None, *, unshadowed=None,
-          encoding=None, samples=None, resolve=None, sample_positions=None, their_light=None, params=None, auto: bool = False,
+          encoding=None, samples=None, resolve=None, sample_positions=None, shading_rate="pixel",
+          their_light=None, params=None, auto: bool = False,
           tolerance=None, max_fraction=None, reference_samples: int = 0, out_dir=None, buffers=None,
           convention=None, **conventions):
     """Check another renderer's buffer against shadowlab's; returns the CheckResult.
@@ -82,4 +83,5 @@ def check(scene, theirs, kind: str = "visibility", technique: str = "hard", mask
                      overrides=params, tolerance=tolerance, max_fraction=max_fraction,
                      reference_samples=reference_samples, out_dir=out_dir, loaded=loaded, buffers=buffers,
                      mask=mask, unshadowed=upath, loaded_unshadowed=uloaded, encoding=encoding, samples=samples,
-                     resolve=resolve, sample_positions=sample_positions, their_light=their_light)
+                     resolve=resolve, sample_positions=sample_positions, shading_rate=shading_rate,
+                     their_light=their_light)

@@ -245,7 +245,7 @@ def test_average_resolve_of_visibility(world):
     """An 8x MSAA visibility (per-sample shading at Vulkan's positions, averaged) agrees with
     --samples 8 --resolve average and not with one sample per pixel."""
     mean = np.mean([visibility_sampled_at(world, x, y) for x, y in VULKAN_8X], axis=0)
-    r = run(world, mean, technique="hard", samples=8)
+    r = run(world, mean, technique="hard", samples=8, shading_rate="sample")
     assert r.agree and r.report["sampling"]["resolve"] == "average" and r.report["result"]["max_abs"] < 1e-6
     assert not run(world, mean, technique="hard").agree
     assert Sampling(8).offsets() == list(STANDARD_SAMPLE_POSITIONS[8])

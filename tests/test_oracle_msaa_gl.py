@@ -4,7 +4,9 @@ reproduces them and, without the flags, names the cause.
 The renderer draws the exported ``scene.glb`` with the exported camera matrix into a 4x
 multisampled depth texture (what an engine with MSAA on has); a second pass reads one
 sample (``texelFetch(sampler2DMS, p, K)``, what a resolve that keeps one sample stores) or
-averages them. The buffers are saved in GL readback order (row 0 at the bottom).
+averages them. The buffers are saved in GL readback order (row 0 at the bottom). The
+visibility of llvmpipe's shadow renderer drawn into a 4x MSAA target and resolved by the
+driver is the "engine with MSAA on" of docs/oracle.md.
 """
 from __future__ import annotations
 
@@ -13,9 +15,12 @@ import json
 import numpy as np
 import pytest
 
+import shadowlab.peers.llvmpipe_shadows as shadows
 from shadowlab.cli import main
+from shadowlab.core.scene import load_scene
 from shadowlab.measure.oracle import load_exported_triangles
 from shadowlab.peers.gl import create_gl_context
+from shadowlab.peers.llvmpipe import GLPeer
 
 from test_oracle import SCENE, write_scene
 
@@ -124,3 +129,47 @@ def test_average_resolve(msaa, n):
     assert status == 0, report["result"]
     status, _ = check(msaa, f"avg{n}_d3d", theirs, "--samples", str(n), "--sample-positions", "d3d")
     assert status == 1  # the table's y axis matters
+
+
+@pytest.fixture(scope="module")
+def gl_visibility(msaa):
+    """Visibility from llvmpipe's shadow renderer drawn into a 4x MSAA target and resolved
+    by the driver (glBlitFramebuffer), per technique; and the same without MSAA."""
+    scene = load_scene(msaa["scene_path"])
+    cam, light = scene.camera, scene.light
+    peer = GLPeer()
+    gl = shadows.GLShadowRenderer(peer)
+    tris = scene.triangles()
+    sm = gl.light_pass(tris, light.view_from_world, light.clip_from_view, light.resolution, light=light)
+    out = {}
+    for technique in ("bias", "pcf"):
+        params = scene.technique_params(technique)
+        for n in (0, 4):
+            out[(technique, n)] = gl.visibility_pass(tris, sm, cam.view_from_world, cam.clip_from_view, cam.width,
+                                                     cam.height, technique, params, light=light, samples=n)
+    sm.release()
+    gl.release()
+    peer.release()
+    return out
+
+
+def check_vis(msaa, name, array, technique, *args):
+    path = msaa["folder"] / f"{name}.npy"
+    np.save(path, array)
+    out = msaa["folder"] / f"{name}_check"
+    status = main(["check", str(msaa["scene_path"]), "--theirs", str(path), "-t", technique, "--out", str(out),
+                   "--reference-samples", "0", "--no-progress", *args])
+    return status, json.loads((out / "check.json").read_text())
+
+
+@pytest.mark.parametrize("technique", ["bias", "pcf"])
+def test_msaa_visibility_of_a_gl_renderer(msaa, gl_visibility, technique):
+    """Their 4x MSAA visibility (shaded once per pixel, resolved by the driver) agrees with
+    --samples 4 (GL positions, pixel rate), differs without it."""
+    theirs = gl_visibility[(technique, 4)]
+    assert not np.array_equal(theirs, gl_visibility[(technique, 0)])
+    status, report = check_vis(msaa, f"vis4_{technique}", theirs, technique, "--samples", "4",
+                               "--sample-positions", "gl")
+    assert status == 0, report["result"]
+    status, report = check_vis(msaa, f"vis1_{technique}", theirs, technique)
+    assert status == 1

@@ -47,7 +47,8 @@ def cmd_check(args) -> int:
                        auto=args.auto, array=args.array, overrides=overrides, tolerance=args.tolerance,
                        max_fraction=args.max_fraction, reference_samples=args.reference_samples, out_dir=args.out,
                        mask=args.mask, unshadowed=args.unshadowed, encoding=args.encoding, samples=args.samples,
-                       resolve=args.resolve, sample_positions=args.sample_positions, their_light=args.their_light, progress=not args.no_progress)
+                       resolve=args.resolve, sample_positions=args.sample_positions, shading_rate=args.shading_rate,
+                       their_light=args.their_light, progress=not args.no_progress)
     for line in result.lines:
         say(line)
     say(f"wrote {args.out}/{CHECK_JSON_NAME}, {args.out}/{CHECK_PNG_NAME}")
@@ -84,6 +85,9 @@ def register(subparsers) -> None:
     p.add_argument("--resolve", help="how their MSAA buffer was resolved: average (default) or sample=K")
     p.add_argument("--sample-positions", choices=("d3d", "gl"), help="the standard sample table's y axis: d3d "
                    "(D3D11, Vulkan, Metal: y down) or gl (OpenGL: y up); default gl with --convention rows=bottom")
+    p.add_argument("--shading-rate", choices=("pixel", "sample"), default="pixel",
+                   help="visibility of an MSAA render evaluated once per pixel at its centre (default, a fragment "
+                        "shader without per-sample inputs) or at every sample (sample shading)")
     p.add_argument("--their-light", metavar="FILE", help="their light camera (JSON: view_from_world and "
                    "clip_from_view, or type + fov_y_deg/half_extent + near/far): shadowlab's map uses it")
     p.add_argument("--convention", action="append", metavar="TOKEN",

@@ -351,8 +351,12 @@ class GLShadowRenderer:
 
     def visibility_pass(self, handle_or_triangles, sm: GLShadowMap, camera_view, camera_proj, width: int,
                         height: int, technique: str, params: dict | None = None, light=None,
-                        mode: str = "forward", timings: dict | None = None) -> np.ndarray:
+                        mode: str = "forward", timings: dict | None = None, samples: int = 0) -> np.ndarray:
         """Camera pass with the technique's visibility, using the light pass ``sm``.
+
+        ``samples`` > 1 (forward mode): draw into an MSAA target of that many samples (the
+        driver's positions, visibility evaluated once per pixel) and resolve it by averaging
+        (glBlitFramebuffer), as an engine with MSAA on does.
 
         mode 'forward': ``timings['camera_s']`` is the one camera draw with visibility.
         mode 'deferred': ``timings['gbuffer_s']`` the G-buffer draw and ``timings['kernel_s']``
@@ -378,12 +382,21 @@ class GLShadowRenderer:
             transients.append(vis_tex)
             n_vertices = geom.n_triangles * VERTS_PER_TRIANGLE
             content = [(geom.pos_vbo, "3f", "in_position"), (geom.face_normal_vbo(), "3f", "in_face_normal")]
+            if samples > 1 and mode != "forward":
+                raise ValueError("samples > 1 needs mode 'forward'")
             if mode == "forward":
                 self.peer.reset_state(depth_test=True)
-                depth_tex = peer.depth_texture_f32(w, h)
-                transients.append(depth_tex)
-                fbo = ctx.framebuffer(color_attachments=[vis_tex], depth_attachment=depth_tex)
-                transients.append(fbo)
+                if samples > 1:
+                    target = ctx.renderbuffer((w, h), 1, samples=int(samples), dtype="f4")
+                    depth_tex = ctx.depth_renderbuffer((w, h), samples=int(samples))
+                    fbo = ctx.framebuffer(color_attachments=[target], depth_attachment=depth_tex)
+                    resolved = ctx.framebuffer(color_attachments=[vis_tex])
+                    transients += [target, depth_tex, fbo, resolved]
+                else:
+                    depth_tex = peer.depth_texture_f32(w, h)
+                    transients.append(depth_tex)
+                    fbo = ctx.framebuffer(color_attachments=[vis_tex], depth_attachment=depth_tex)
+                    transients.append(fbo)
                 fbo.use()
                 fbo.viewport = (0, 0, w, h)
                 fbo.clear(_LIT, _LIT, _LIT, _LIT, depth=CLEAR_DEPTH)
@@ -395,6 +408,8 @@ class GLShadowRenderer:
                 if vao is not None:
                     transients.append(vao)
                 seconds["camera_s"] = self.peer.draw_timed(vao, n_vertices)
+                if samples > 1:
+                    ctx.copy_framebuffer(resolved, fbo)  # the MSAA resolve: the mean of the samples
             else:
                 self.peer.reset_state(depth_test=True)
                 depth_tex = peer.depth_texture_f32(w, h)

@@ -132,7 +132,8 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
               reference_samples: int = DEFAULT_REFERENCE_SAMPLES, out_dir=None, loaded: LoadedBuffer | None = None,
               buffers=None, mask=None, unshadowed=None, loaded_unshadowed: LoadedBuffer | None = None,
               encoding: str | None = None, samples: int | None = None, resolve: str | None = None,
-              sample_positions: str | None = None, their_light=None, progress: bool = False) -> CheckResult:
+              sample_positions: str | None = None, shading_rate: str = "pixel", their_light=None,
+              progress: bool = False) -> CheckResult:
     """Compare another renderer's buffer with shadowlab's and explain the difference.
 
     Args:
@@ -160,7 +161,8 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
         samples, resolve: their camera buffer is an N x MSAA render (1, 2, 4, 8, 16)
             resolved by 'average' or 'sample=K' (shadowlab.measure.oracle.msaa);
             sample_positions: 'd3d' (D3D/Vulkan, y down) or 'gl' (OpenGL, y up); default 'gl'
-            when the convention says rows=bottom, else 'd3d'.
+            when the convention says rows=bottom, else 'd3d'; shading_rate: visibility of an
+            MSAA render evaluated once per 'pixel' (default) or per 'sample'.
         their_light: ``--their-light`` file: shadowlab's map is rendered with that light camera.
         progress: show a progress bar while --auto tries the MSAA resolves.
     """
@@ -197,8 +199,10 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
     if their_light is not None:
         sm, light_info = load_their_light(their_light, scene, sm)
         light_info["path"] = str(their_light)
-    samplers = CameraSamples(judged, scene, sm, technique, params) if judged in CAMERA_KINDS else None
-    ours = samplers.resolved(sampling) if sampling.samples > 1 else our_buffer(judged, gb, sm, technique, params)
+    samplers = CameraSamples(judged, scene, sm, technique, params, shading_rate) if judged in CAMERA_KINDS else None
+    weighted = kind == "shaded"  # a ratio of resolved colours weights each sample by its radiance
+    ours = samplers.resolved(sampling, weighted) if sampling.samples > 1 else \
+        our_buffer(judged, gb, sm, technique, params)
     if judged == "depth":
         cam = scene.camera
         frame = DepthFrame(cam.clip_from_view, cam.near, cam.far)
@@ -251,14 +255,14 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
             base_result = result
     defined = _defined(undefined, used.rows)
     if not (np.isfinite(theirs) & defined).any():
-        raise BufferFileError(f"{loaded.path}: no defined finite value (all masked out, NaN or infinite"
+        raise BufferFileError(f"{loaded.path}: no finite value on a defined pixel (all masked out, NaN or infinite"
                               f"{' after the convention ' + ','.join(used.tokens()) if used.tokens() else ''}): "
                               f"nothing to compare")
     sampling_tried = []
     if auto and not sampling_given and judged in CAMERA_KINDS and result["fraction"] > frac:
-        best = _auto_sampling(samplers, theirs, tolerance_for(used), defined, progress, sampling_tried)
+        best = _auto_sampling(samplers, theirs, tolerance_for(used), defined, progress, sampling_tried, weighted)
         if best is not None and best[1]["fraction"] < result["fraction"]:
-            sampling, ours = best[0], samplers.resolved(best[0])
+            sampling, ours = best[0], samplers.resolved(best[0], weighted)
             result = best[1]
     agree = result["fraction"] <= frac
 
@@ -284,6 +288,7 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
         "excluded_pixels": int((~defined).sum()), "excluded_by": excluded,
         "sampling": {"samples": sampling.samples, "resolve": sampling.resolve, "positions": sampling.positions,
                      "description": sampling.describe(), "given": bool(sampling_given),
+                     "shading_rate": shading_rate if judged == "visibility" else None,
                      "auto": bool(sampling_tried), "tried": sampling_tried},
         "their_light": light_info,
         "convention": {"given": base.tokens(), "used": used.tokens(), "auto": bool(auto)},
@@ -325,7 +330,7 @@ def their_visibility(scene, theirs_path, kind: str = "visibility", unshadowed=No
     return np.where(defined, vis, np.nan), info
 
 
-def _auto_sampling(samplers, theirs, tol, defined, progress, tried) -> tuple | None:
+def _auto_sampling(samplers, theirs, tol, defined, progress, tried, weighted) -> tuple | None:
     """The best (Sampling, result) over every standard MSAA count, resolve and axis (d3d, gl)."""
     options = []
     for n in SAMPLE_COUNTS[1:]:
@@ -339,7 +344,7 @@ def _auto_sampling(samplers, theirs, tol, defined, progress, tried) -> tuple | N
         iterator = tqdm(options, desc="trying MSAA resolves", unit="resolve")
     best = None
     for s in iterator:
-        r = buffer_difference(theirs, samplers.resolved(s), tol, defined)
+        r = buffer_difference(theirs, samplers.resolved(s, weighted), tol, defined)
         tried.append({"samples": s.samples, "resolve": s.resolve, "positions": s.positions, **difference_summary(r)})
         if best is None or (r["fraction"], r["mae"]) < (best[1]["fraction"], best[1]["mae"]):
             best = (s, r)

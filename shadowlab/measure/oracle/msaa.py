@@ -10,11 +10,17 @@ llvmpipe among them) use the same table in GL window coordinates, y up: ``positi
 the table mirrored in y in shadowlab's top-down image, whatever row order their buffer is
 saved in (docs/conventions.md).
 
-Each sample is a real render: the scene rasterized (and, for visibility, the G-buffer
-interpolated and the technique evaluated) with the camera projection moved by a sub-pixel
-offset (:func:`~.renders.shift_matrix`), so pixel centres fall on the sample positions;
-visibility is evaluated per sample (sample-rate shading). A resolve is the mean of the
-samples (``average``) or one of them (``sample=K``).
+Each sample is a real render: the scene rasterized with the camera projection moved by a
+sub-pixel offset (:func:`~.renders.shift_matrix`), so pixel centres fall on the sample
+positions. Depth is the depth at the sample. Visibility is shaded as an engine shades an
+MSAA target: at ``pixel`` rate (the default, what a fragment shader without per-sample
+inputs does) each sample takes the visibility of the triangle covering it evaluated at the
+pixel centre (the G-buffer interpolated on that triangle's plane at the centre); at
+``sample`` rate (sample shading) at the sample position itself. A resolve is the mean of
+the samples (``average``) or one of them (``sample=K``). Visibility derived from a resolved
+shaded pair (lit / unlit, both averaged over the samples) is the samples' visibility
+weighted by their unshadowed radiance: ``weighted`` resolves use shadowlab's Lambert
+radiance (albedo x n.l) of each sample as the weight.
 """
 from __future__ import annotations
 
@@ -26,6 +32,7 @@ import numpy as np
 from ...vocab.errors import ParameterError
 from ...core.buffers import GBuffer, interpolate
 from ...core.raster import rasterize
+from ...core.shading import light_directions
 from ...core.techniques import visibility
 from .renders import shift_matrix
 
@@ -44,6 +51,9 @@ SAMPLE_COUNTS = tuple(STANDARD_SAMPLE_POSITIONS)
 RESOLVES = ("average", "sample=K")
 #: Which way the table's y axis points: 'd3d' (D3D11, Vulkan, Metal: down), 'gl' (OpenGL: up).
 SAMPLE_POSITIONS = ("d3d", "gl")
+#: Where visibility is evaluated: 'pixel' (once per pixel and triangle, at the pixel centre) or
+#: 'sample' (at each sample: sample-rate shading).
+SHADING_RATES = ("pixel", "sample")
 # The shift search: a grid of this step (px) over [-1/2, 1/2]^2, then halved down to 1/16 px.
 COARSE_STEP_16THS = 4
 
@@ -111,17 +121,26 @@ class CameraSamples:
     """shadowlab's camera buffer of ``kind`` ('depth' or 'visibility') rendered at sub-pixel
     sample offsets, each rendered once (cached by its offset in 1/16 px)."""
 
-    def __init__(self, kind: str, scene, sm, technique: str, params: dict):
+    def __init__(self, kind: str, scene, sm, technique: str, params: dict, rate: str = "pixel"):
+        if rate not in SHADING_RATES:
+            raise ParameterError(f"--shading-rate must be pixel or sample, got '{rate}'")
         self.kind, self.scene, self.sm, self.technique, self.params = kind, scene, sm, technique, params
-        self._cache = {}
+        self.rate = rate
+        self._cache, self._weights = {}, {}
 
     def at(self, dx16: int, dy16: int) -> np.ndarray:
         """The buffer (H, W) float64 with each pixel sampled at (dx16, dy16)/16 px from its
         centre (x right, y down): the image moved by minus that offset."""
         key = (int(dx16), int(dy16))
         if key not in self._cache:
-            self._cache[key] = self._render(-key[0] / SUBPIXEL, -key[1] / SUBPIXEL)
+            self._cache[key], self._weights[key] = self._render(-key[0] / SUBPIXEL, -key[1] / SUBPIXEL)
         return self._cache[key]
+
+    def weight(self, dx16: int, dy16: int) -> np.ndarray:
+        """The unshadowed Lambert radiance (grey albedo x max(n.l, 0), 0 on background) of
+        each pixel sampled at that offset (visibility kind)."""
+        self.at(dx16, dy16)
+        return self._weights[(int(dx16), int(dy16))]
 
     def shifted(self, du16: int, dv16: int) -> np.ndarray:
         """The buffer with the image moved by (du16, dv16)/16 px (u right, v down)."""
@@ -134,27 +153,44 @@ class CameraSamples:
         proj = shift_matrix(du, dv, cam.width, cam.height) @ cam.clip_from_view
         raster = rasterize(tris, view, proj, cam.width, cam.height)
         if self.kind == "depth":
-            return raster.depth.astype(np.float64)
+            return raster.depth.astype(np.float64), None
         tid = raster.triangle_id
-        position, normal, geometric_normal = interpolate(tid, tris, scene.corner_normals(), view, proj)
+        at = cam.clip_from_view if self.rate == "pixel" and (du, dv) != (0.0, 0.0) else proj
+        try:
+            position, normal, geometric_normal = interpolate(tid, tris, scene.corner_normals(), view, at)
+        except ParameterError:  # a triangle seen edge-on from the pixel centre: evaluate at the sample
+            at = proj
+            position, normal, geometric_normal = interpolate(tid, tris, scene.corner_normals(), view, at)
         mask = tid >= 0
         mesh_id = np.where(mask, scene.triangle_mesh_id()[np.maximum(tid, 0)], -1).astype(np.int32)
         albedo = np.where(mask[..., None], scene.albedos()[np.maximum(mesh_id, 0)], 0.0).astype(np.float32)
         gb = GBuffer(position=position, normal=normal, geometric_normal=geometric_normal, albedo=albedo,
                      depth=raster.depth, linear_depth=raster.linear_depth, triangle_id=tid, mesh_id=mesh_id,
                      mask=mask, eye=np.asarray(cam.eye, dtype=np.float64), view_from_world=view,
-                     clip_from_view=proj, scene_digest=scene.digest)
+                     clip_from_view=at, scene_digest=scene.digest)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            return visibility(gb, self.sm, self.technique, **self.params).astype(np.float64)
+            vis = visibility(gb, self.sm, self.technique, **self.params).astype(np.float64)
+        with np.errstate(invalid="ignore"):
+            cosine = np.clip(np.sum(normal * light_directions(scene.light, position), axis=-1), 0.0, None)
+        return vis, np.where(mask, albedo.mean(axis=-1) * cosine, 0.0)
 
-    def resolved(self, sampling: Sampling) -> np.ndarray:
-        """The N x MSAA buffer resolved as ``sampling`` says (the mean of its samples or one)."""
+    def resolved(self, sampling: Sampling, weighted: bool = False) -> np.ndarray:
+        """The N x MSAA buffer resolved as ``sampling`` says (the mean of its samples or one);
+        ``weighted``: each sample weighted by its unshadowed radiance (a shaded pair's ratio),
+        the plain mean where no sample is lit."""
         offsets = sampling.offsets()
         out = np.zeros_like(self.at(*offsets[0]))
+        total = np.zeros_like(out)
         for dx, dy in offsets:
-            out += self.at(dx, dy)
-        return out / len(offsets)
+            w = self.weight(dx, dy) if weighted else 1.0
+            out += w * self.at(dx, dy)
+            total += w
+        if not weighted:
+            return out / len(offsets)
+        plain = sum(self.at(dx, dy) for dx, dy in offsets) / len(offsets)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(total > 0, out / np.where(total > 0, total, 1.0), plain)
 
 
 def find_shift(render, score) -> tuple:
