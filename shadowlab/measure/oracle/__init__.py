@@ -51,7 +51,8 @@ the ray-traced reference); never front ends. Nothing in the package imports this
 from __future__ import annotations
 
 from .causes import likely_causes
-from .check import DEFAULT_MAX_FRACTION, DEFAULT_REFERENCE_SAMPLES, DEFAULT_TOLERANCE, KINDS, run_check, their_visibility
+from .check import (DEFAULT_MAX_FRACTION, DEFAULT_REFERENCE_SAMPLES, DEFAULT_TOLERANCE, KINDS, run_check,
+                    their_visibility)
 from .conventions import Convention, DepthFrame, parse_convention, plausible_conventions, select_channel, to_shadowlab
 from .difference import buffer_difference
 from .export import export_description, export_scene, load_exported_triangles, sample_patterns

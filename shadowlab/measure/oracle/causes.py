@@ -242,7 +242,8 @@ def likely_causes(kind, scene, gb, sm, technique, params, theirs, ours, base_res
     if not causes and where.get("edge_band", {}).get("share", 0) >= DOMINANT_SHARE:
         causes.append({"cause": "edge_band", "summary": "most differences are at geometric edges (silhouettes, "
                        "mesh boundaries)", "hint": "coverage differs: check the top-left fill rule, pixel centres "
-                       "at +0.5 and that the exported scene.glb is drawn unmodified", "fraction_if_fixed": None})
+                       "at +0.5 and that the exported scene.glb is drawn unmodified; an MSAA render resolved by "
+                       "averaging differs there too: try --auto or --samples N", "fraction_if_fixed": None})
     if not causes and kind == "visibility" and where.get("penumbra", {}).get("share", 0) >= DOMINANT_SHARE:
         causes.append({"cause": "penumbra", "summary": "most differences are in penumbrae / at shadow boundaries",
                        "hint": "filter taps or weights differ: use the exported sample_patterns and rotation "

@@ -183,8 +183,8 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
     positions = sample_positions or ("gl" if base.rows == "bottom" else "d3d")
     sampling = parse_sampling(1 if samples is None else samples, resolve, positions)
     if sampling_given and judged not in CAMERA_KINDS:
-        raise ParameterError(f"--samples, --resolve and --sample-positions apply to the camera image (--kind visibility, shaded or "
-                             f"depth), not --kind {kind}")
+        raise ParameterError(f"--samples, --resolve and --sample-positions apply to the camera image (--kind "
+                             f"visibility, shaded or depth), not --kind {kind}")
     if their_light is not None and judged == "depth":
         raise ParameterError("--their-light applies to --kind visibility, shaded and shadow_map (the camera's "
                              "depth does not see the light)")
@@ -259,6 +259,7 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
                               f"{' after the convention ' + ','.join(used.tokens()) if used.tokens() else ''}): "
                               f"nothing to compare")
     sampling_tried = []
+    convention_fraction = result["fraction"]
     if auto and not sampling_given and judged in CAMERA_KINDS and result["fraction"] > frac:
         best = _auto_sampling(samplers, theirs, tolerance_for(used), defined, progress, sampling_tried, weighted)
         if best is not None and best[1]["fraction"] < result["fraction"]:
@@ -291,7 +292,8 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
                      "shading_rate": shading_rate if judged == "visibility" else None,
                      "auto": bool(sampling_tried), "tried": sampling_tried},
         "their_light": light_info,
-        "convention": {"given": base.tokens(), "used": used.tokens(), "auto": bool(auto)},
+        "convention": {"given": base.tokens(), "used": used.tokens(), "auto": bool(auto),
+                       "fraction": convention_fraction},
         "tolerance": tol, "max_fraction": frac,
         "result": difference_summary(result),
         "as_given": difference_summary(base_result) if base_problem is None else {"unreadable": base_problem},

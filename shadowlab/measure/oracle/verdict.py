@@ -72,7 +72,8 @@ def verdict_lines(report: dict) -> list:
     if conv["auto"]:
         given = report["as_given"]
         as_given = percent(given["fraction"]) if "fraction" in given else "unreadable"
-        lines.append(f"auto: best convention {_conv_name(conv['used'])}: {percent(r['fraction'])} differ "
+        fitted = conv.get("fraction", r["fraction"])  # before --auto's MSAA resolves
+        lines.append(f"auto: best convention {_conv_name(conv['used'])}: {percent(fitted)} differ "
                      f"(as given, {_conv_name(conv['given'])}: {as_given})")
         tried = report["conventions_tried"]
         if len(tried) > 1:
@@ -98,7 +99,9 @@ def verdict_lines(report: dict) -> list:
         lines.append(f"excluded: {report['excluded_pixels']} undefined pixels left out of every figure "
                      f"({'; '.join(parts)})")
     verdict = "AGREE" if report["verdict"] == "agree" else "DIFFER"
-    lines.append(f"verdict: {verdict}: {r['count']} of {r['total']} {'defined ' if report.get('excluded_pixels') else ''}pixels ({percent(r['fraction'])}) differ by more "
+    defined = "defined " if report.get("excluded_pixels") else ""
+    lines.append(f"verdict: {verdict}: {r['count']} of {r['total']} {defined}pixels ({percent(r['fraction'])}) differ "
+                 f"by more "
                  f"than {report['tolerance']:g} (allowed {percent(report['max_fraction'])}); mean |diff| "
                  f"{r['mae']:.3g}, max {r['max_abs']:.3g}")
     if r["count"]:
