@@ -309,6 +309,35 @@ def test_their_light_for_visibility(world):
     del scene
 
 
+def bounds_fitted_frustum(scene):
+    """The near/far and fov an engine fits to the scene's bounding box: the extreme view depths
+    of its eight corners from the light, and the fov whose square frustum just holds them
+    (written here from the box and the light's view matrix)."""
+    lo, hi = scene.bounds
+    corners = np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    v = corners @ scene.light.view_from_world[0].T
+    depth = -v[:, 2]
+    slope = np.max(np.maximum(np.abs(v[:, 0]), np.abs(v[:, 1]))[depth > 0] / depth[depth > 0])
+    return float(depth.min()), float(depth.max()), float(np.degrees(2 * np.arctan(slope)))
+
+
+@pytest.mark.slow
+def test_their_bounds_fitted_light_is_estimated_from_their_visibility(world):
+    near, far, fov = bounds_fitted_frustum(world["scene"])
+    light = dict(SCENE["light"], near=near, far=far, fov_y_deg=fov)
+    their_scene = sl.scene_from_dict(dict(SCENE, light=light))
+    # A bias in window depth: the same bias is another world distance with another near/far.
+    their_vis = sl.visibility(sl.render_gbuffer(their_scene), sl.render_shadow_map(their_scene), "bias",
+                              constant_bias=0.01, slope_bias=0.0)
+    r = run(world, their_vis, technique="bias", overrides={"constant_bias": 0.01, "slope_bias": 0.0})
+    assert not r.agree and r.causes[0]["cause"] == "light_camera", r.lines
+    # The fov explains it alone (near/far hardly change this visibility); what is estimated is theirs.
+    estimate = r.causes[0]["estimate"]
+    assert estimate["fov_y_deg"] == pytest.approx(fov)
+    assert estimate == pytest.approx({k: {"near": near, "far": far, "fov_y_deg": fov}[k] for k in estimate})
+    assert r.causes[0]["fraction_if_fixed"] == 0.0
+
+
 # ---------------------------------------------------------------------------------------
 # compare --theirs
 
