@@ -13,6 +13,7 @@ The package is layered (docs/architecture.md): ``vocab`` (names, parameters, pat
 metrics, reports, oracle) -> front ends (this module, ``pipeline``, ``cli``, ``peers``).
 This module is a front end: it may import from every layer.
 """
+from .checking import check
 from .core.buffers import GBuffer, ShadowMap, interpolate, render_gbuffer, render_shadow_map
 from .core.cascaded import CascadedShadowMap, CascadeMatrices, cascade_matrices, render_light, select_cascades
 from .core.cascades import Cascades
@@ -31,5 +32,5 @@ __all__ = ["Camera", "Light", "Mesh", "Scene", "GBuffer", "ShadowMap", "load_sce
            "render_shadow_map", "render_gbuffer", "interpolate", "rasterize", "visibility", "shade",
            "reference_visibility", "warmup", "technique_names", "TECHNIQUE_PARAMS", "ShadowlabError", "SceneError",
            "MeshError", "ParameterError", "ResourceError", "OutputError", "ShadowlabWarning", "__version__",
-           "sweep", "tune", "Cascades", "CascadedShadowMap", "CascadeMatrices", "cascade_matrices", "render_light",
-           "select_cascades"]
+           "sweep", "tune", "check", "Cascades", "CascadedShadowMap", "CascadeMatrices", "cascade_matrices",
+           "render_light", "select_cascades"]
