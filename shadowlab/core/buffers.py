@@ -18,7 +18,7 @@ from functools import cached_property
 import numpy as np
 from numba import njit, prange
 
-from ..vocab.constants import LIGHT_TYPES, MAX_SIDE
+from ..vocab.constants import CASTER_FACES, LIGHT_TYPES, MAX_SIDE
 from ..vocab.errors import ParameterError, show
 from .memory import RASTER_BYTES_PER_TRIANGLE, available_memory_bytes, check_bytes
 from .raster import TARGET_BYTES_PER_PIXEL, RasterResult, check_matrix, check_triangles, rasterize, rasterize_into
@@ -70,8 +70,14 @@ class ShadowMap:
     mesh_names: tuple = ()
     mesh_watertight: tuple = ()
     scene_digest: str | None = None
+    # Which faces the light pass drew (CASTER_FACES): 'both' (shadowlab's own techniques), or
+    # an engine's culled pass ('back': three.js's default shadowSide).
+    caster_faces: str = "both"
 
     def __post_init__(self):
+        if not isinstance(self.caster_faces, str) or self.caster_faces not in CASTER_FACES:
+            raise ParameterError(f"ShadowMap.caster_faces must be one of {', '.join(CASTER_FACES)}, "
+                                 f"got {show(self.caster_faces)}")
         if not isinstance(self.light_type, str) or self.light_type not in LIGHT_TYPES:
             raise ParameterError(f"ShadowMap.light_type must be one of {', '.join(LIGHT_TYPES)}, "
                                  f"got {show(self.light_type)}")
@@ -179,12 +185,37 @@ def check_memory(width, height, resolution, faces, triangles=0, technique=None):
                 available_memory_bytes())
 
 
-def render_shadow_map(scene: Scene) -> ShadowMap:
-    """Rasterize the scene from the light: depth, second depth and linear depth per texel."""
+def facing_light(triangles: np.ndarray, light) -> np.ndarray:
+    """(T,) bool: True where a triangle's front (counter-clockwise corners, as glTF; normal
+    (b - a) x (c - a)) faces the light: towards its position (spot, point) or against its
+    direction (directional). A GPU's winding test from the light sees the same (perspective
+    projection of points in front of the light, or an orthographic one)."""
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]
+    normal = np.cross(b - a, c - a)
+    if light.type == "directional":
+        towards = np.asarray(light.position, dtype=np.float64) - np.asarray(light.target, dtype=np.float64)
+        return normal @ towards > 0.0
+    return np.einsum("ij,ij->i", normal, np.asarray(light.position, dtype=np.float64) - a) > 0.0
+
+
+def render_shadow_map(scene: Scene, faces: str = "both") -> ShadowMap:
+    """Rasterize the scene from the light: depth, second depth and linear depth per texel.
+
+    ``faces``: which triangles the light pass draws (CASTER_FACES): 'both' (no culling,
+    shadowlab's own techniques), 'front' or 'back' (as seen from the light: an engine's culled
+    light pass, e.g. three.js's default). ``triangle_id`` always indexes ``scene.triangles()``.
+    """
     if not isinstance(scene, Scene):
         raise ParameterError(f"render_shadow_map expects a Scene, got {type(scene).__name__}")
-    light = scene.light
+    if not isinstance(faces, str) or faces not in CASTER_FACES:
+        raise ParameterError(f"faces must be one of {', '.join(CASTER_FACES)}, got {show(faces)}")
+    light, caster_faces = scene.light, faces
     tris = check_triangles(scene.triangles())
+    kept = None
+    if caster_faces != "both":
+        front = facing_light(tris, light)
+        kept = np.flatnonzero(front if caster_faces == "front" else ~front)
+        tris = np.ascontiguousarray(tris[kept])
     check_memory(scene.camera.width, scene.camera.height, light.resolution, light.faces, len(tris))
     views = light.view_from_world
     proj = check_matrix("the light's clip_from_view", light.clip_from_view)
@@ -195,9 +226,13 @@ def render_shadow_map(scene: Scene) -> ShadowMap:
     for face, view in enumerate(views):
         rasterize_into(tris, check_matrix("the light's view_from_world", view), proj,
                        RasterResult(*(a[face] for a in maps)))
+    triangle_id = maps.triangle_id
+    if kept is not None:  # back to indices of scene.triangles()
+        triangle_id = np.where(triangle_id >= 0, kept.astype(np.int32)[np.maximum(triangle_id, 0)], -1).astype(np.int32) \
+            if len(kept) else np.full_like(triangle_id, -1)
     return ShadowMap(
         depth=maps.depth, second_depth=maps.second_depth, linear_depth=maps.linear_depth,
-        triangle_id=maps.triangle_id,
+        triangle_id=triangle_id, caster_faces=caster_faces,
         light_view=views, light_proj=proj, light_type=light.type, near=light.near, far=light.far,
         position=np.asarray(light.position, dtype=np.float64), size=light.size,
         angular_size_deg=light.angular_size_deg, triangle_mesh_id=scene.triangle_mesh_id(),

@@ -69,3 +69,18 @@ MAX_TEXELS = 1024.0
 MAX_WORLD = MAX_COORDINATE
 # Seeds of the ray-traced reference's jitter hash are unsigned 64-bit integers.
 MAX_REFERENCE_SEED = 2**64 - 1
+
+# Engine filters (technique files, shadowlab.core.engine_filter): the modes of an engine's
+# shadow lookup, in the order of their kernel codes. compare: "nearest" compares the nearest
+# texel's depth; "linear" interpolates the 2 x 2 depths, then compares; "bilinear" weights
+# the 2 x 2 comparisons (hardware PCF). address: what a tap off a spot/directional map reads.
+ENGINE_COMPARE_MODES = ("nearest", "linear", "bilinear")
+ENGINE_ADDRESS_MODES = ("clamp", "border_lit", "border_shadow", "repeat")
+ENGINE_SLOPE_FORMS = ("one_minus_ndotl", "tan")
+ENGINE_BIAS_COMBINES = ("sum", "max")
+ENGINE_TAP_LAYOUTS = ("grid", "list")
+# Which faces (winding as seen from the light; counter-clockwise = front, as glTF) the light
+# pass of an engine draws into its shadow map.
+CASTER_FACES = ("both", "front", "back")
+# Largest grid side and tap count of an engine filter's lookup.
+MAX_ENGINE_GRID = 33

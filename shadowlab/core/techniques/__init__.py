@@ -27,8 +27,10 @@ from ...vocab.errors import ParameterError, show
 from ...vocab.params import check_params
 from ...vocab.transforms import cube_face_views
 from ..buffers import TECHNIQUE_BYTES_PER_TEXEL, GBuffer, ShadowMap
+from ..engine_filter import as_engine_filter
 from ..memory import check_bytes
 from .comparison import bias, hard, pcf
+from .engine import engine_visibility
 from .filterable import esm, vsm
 from .pcss import pcss
 from .second_depth import second_depth
@@ -211,12 +213,33 @@ def visibility(gb, sm, technique: str = "hard", **params) -> np.ndarray:
     Args:
         gb: the camera G-buffer (:func:`shadowlab.render_gbuffer`).
         sm: the light's shadow map (:func:`shadowlab.render_shadow_map`) of the same scene.
-        technique: one of ``technique_names()``; parameters as in ``TECHNIQUE_PARAMS``.
+        technique: one of ``technique_names()`` (parameters as in ``TECHNIQUE_PARAMS``), or an
+            engine filter: a preset name (``preset_names()``, e.g. 'three-pcf'), an
+            :class:`~shadowlab.core.engine_filter.EngineFilter` (``load_technique_file``) or a
+            technique document (dict); an engine filter takes no parameters and needs a shadow
+            map of the faces its light pass draws (``render_shadow_map(scene, faces=...)``).
     Raises ParameterError on a bad name, parameter or buffer, ResourceError when the
     technique's scratch would not fit in memory.
     """
+    flt = as_engine_filter(technique)
+    if flt is not None:
+        return _engine(gb, sm, flt, params)
     full = check_params(technique, params)
     gb, sm = check_buffers(gb, sm)
     scratch = sm.depth.size * TECHNIQUE_BYTES_PER_TEXEL.get(technique, 0) + gb.mask.size * 4
     check_bytes(scratch, f"{technique} on a {sm.faces} x {sm.resolution}^2 shadow map")
     return TECHNIQUE_FUNCTIONS[technique](gb, sm, **full)
+
+
+def _engine(gb, sm, flt, params) -> np.ndarray:
+    """An engine filter's visibility: no parameters, and a map of the faces its light pass draws."""
+    if params:
+        raise ParameterError(f"engine filter '{flt.name}' takes no parameters (got {', '.join(map(str, params))}): "
+                             f"edit its technique file instead")
+    gb, sm = check_buffers(gb, sm)
+    if sm.caster_faces != flt.caster_faces:
+        raise ParameterError(f"engine filter '{flt.name}' reads a shadow map of {flt.caster_faces} faces, this one "
+                             f"holds {sm.caster_faces} faces: render it with render_shadow_map(scene, "
+                             f"faces='{flt.caster_faces}')")
+    check_bytes(gb.mask.size * 4, f"{flt.name} on a {sm.faces} x {sm.resolution}^2 shadow map")
+    return engine_visibility(gb, sm, flt)

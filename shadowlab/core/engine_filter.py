@@ -1,0 +1,255 @@
+"""Engine filters as data: a technique file describes an engine's shadow lookup exactly.
+
+A technique file (TOML or JSON, docs/engine-filters.md) names the bias, the lookup (depth
+comparison mode, addressing, taps) and which faces the engine's light pass draws. It is read
+into a frozen :class:`EngineFilter`; every key is checked and a bad one is one
+:class:`~shadowlab.vocab.errors.ParameterError` line naming the file and key
+(``my.toml: lookup.compare: must be one of nearest, linear, bilinear, got 'hardware'``).
+
+Presets are such files shipped inside the package (``shadowlab/presets/*.toml``), one per
+default shadow filter of a shipping engine, each naming the engine's repository, shader file
+and version it was read from: :func:`preset_names`, :func:`load_preset`. :func:`as_engine_filter`
+turns a technique argument (an EngineFilter, a preset name, or a parsed document) into an
+EngineFilter, or None for one of shadowlab's own techniques.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..vocab.constants import (CASTER_FACES, ENGINE_ADDRESS_MODES, ENGINE_BIAS_COMBINES, ENGINE_COMPARE_MODES,
+                               ENGINE_SLOPE_FORMS, ENGINE_TAP_LAYOUTS, MAX_ENGINE_GRID, MAX_TAPS, MAX_TEXELS,
+                               MAX_WORLD)
+from ..vocab.errors import ParameterError, ShadowlabError, closest, escape, show
+from ..vocab.params import technique_names
+from .document import Where, is_real, parse_json, parse_toml, read_regular_file
+
+PRESET_DIR = Path(__file__).resolve().parent.parent / "presets"
+# A technique file is a few hundred bytes; a tap list of MAX_TAPS taps is well below this.
+MAX_TECHNIQUE_FILE_BYTES = 1 << 20
+
+TOP_KEYS = ("name", "description", "source", "bias", "lookup", "light_pass")
+SOURCE_KEYS = ("engine", "repository", "file", "version", "url", "notes")
+BIAS_KEYS = ("constant", "slope", "slope_form", "combine", "divide_by_w", "normal_offset", "max")
+LOOKUP_KEYS = ("compare", "address", "taps", "grid", "offsets", "scale")
+LIGHT_PASS_KEYS = ("faces",)
+
+
+@dataclass(frozen=True)
+class EngineFilter:
+    """One engine's shadow lookup (all fields checked; build with :func:`engine_filter`).
+
+    Bias (receiver side, window depth): ``constant`` and ``slope`` combined by ``combine``
+    ('sum': constant + slope term; 'max': max(slope term, constant)); the slope term is
+    ``slope * (1 - n.l)`` or ``slope * tan(theta)`` (``slope_form``); the total is clamped to
+    ``max_bias`` and, with ``divide_by_w``, divided by the receiver's clip-space w (its
+    linear light depth, perspective lights). ``normal_offset``: world units along the
+    geometric normal before the lookup.
+    Lookup: ``compare`` (ENGINE_COMPARE_MODES), ``address`` (ENGINE_ADDRESS_MODES), ``taps``
+    an (N, 3) float64 array of (du, dv, weight), texels (u along columns, v along rows down),
+    relative to the receiver's map position; visibility = sum(w lit) / sum(w).
+    ``caster_faces``: the faces the light pass draws (CASTER_FACES).
+    """
+
+    name: str
+    compare: str = "nearest"
+    address: str = "clamp"
+    taps: np.ndarray = field(default_factory=lambda: np.array([[0.0, 0.0, 1.0]]))
+    constant: float = 0.0
+    slope: float = 0.0
+    slope_form: str = "one_minus_ndotl"
+    combine: str = "sum"
+    divide_by_w: bool = False
+    normal_offset: float = 0.0
+    max_bias: float = 1.0
+    caster_faces: str = "both"
+    description: str = ""
+    source: dict = field(default_factory=dict)
+    path: str | None = None
+
+    @property
+    def hard(self) -> bool:
+        """True for one nearest comparison (judged against the one-ray hard reference)."""
+        return self.compare == "nearest" and len(self.taps) == 1
+
+    def describe(self) -> dict:
+        """The filter as a JSON-ready document (check.json, meta.json)."""
+        return {"name": self.name, "path": self.path, "source": dict(self.source),
+                "bias": {"constant": self.constant, "slope": self.slope, "slope_form": self.slope_form,
+                         "combine": self.combine, "divide_by_w": self.divide_by_w,
+                         "normal_offset": self.normal_offset, "max": self.max_bias},
+                "lookup": {"compare": self.compare, "address": self.address, "taps": "list",
+                           "offsets": self.taps.tolist()},
+                "light_pass": {"faces": self.caster_faces}}
+
+    def __str__(self) -> str:
+        return self.name
+
+
+def _fail(where: Where, message: str):
+    where.fail(message, cls=ParameterError)
+
+
+def _keys(obj, allowed, where: Where) -> dict:
+    if not isinstance(obj, dict):
+        _fail(where, f"must be a table/object, got {type(obj).__name__}")
+    for key in obj:
+        if key not in allowed:
+            _fail(where / key, f"unknown key {show(key)}{closest(key, allowed)}; allowed: {', '.join(allowed)}")
+    return obj
+
+
+def _choice(obj, key, choices, default, where: Where) -> str:
+    value = obj.get(key, default)
+    if not isinstance(value, str) or value not in choices:
+        _fail(where / key, f"must be one of {', '.join(choices)}, got {show(value)}{closest(value, choices)}")
+    return value
+
+
+def _real(obj, key, default, lo, hi, where: Where) -> float:
+    value = obj.get(key, default)
+    if not is_real(value) or not (lo <= value <= hi):
+        _fail(where / key, f"must be a finite number in [{lo:g}, {hi:g}], got {show(value)}")
+    return float(value)
+
+
+def _bool(obj, key, default, where: Where) -> bool:
+    value = obj.get(key, default)
+    if not isinstance(value, bool):
+        _fail(where / key, f"must be true or false, got {show(value)}")
+    return value
+
+
+def _text(obj, key, where: Where, default="") -> str:
+    value = obj.get(key, default)
+    if not isinstance(value, str) or len(value) > 4096:
+        _fail(where / key, f"must be a string (at most 4096 characters), got {show(value)}")
+    return value
+
+
+def grid_offsets(n: int) -> np.ndarray:
+    """(n*n, 3) taps of an n x n grid: texel spacing 1, centred on the receiver, equal weights
+    (even n: offsets at half texels). Rows of taps in order of v, then u."""
+    steps = np.arange(n, dtype=np.float64) - (n - 1) / 2.0
+    dv, du = np.meshgrid(steps, steps, indexing="ij")
+    return np.stack([du.ravel(), dv.ravel(), np.ones(n * n)], axis=1)
+
+
+def _taps(lookup, where: Where) -> np.ndarray:
+    layout = _choice(lookup, "taps", ENGINE_TAP_LAYOUTS, "grid", where)
+    scale = _real(lookup, "scale", 1.0, 0.0, MAX_TEXELS, where)
+    if layout == "grid":
+        if "offsets" in lookup:
+            _fail(where / "offsets", "is for taps = \"list\" (this lookup has taps = \"grid\")")
+        n = lookup.get("grid", 1)
+        if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= MAX_ENGINE_GRID:
+            _fail(where / "grid", f"must be an integer in [1, {MAX_ENGINE_GRID}], got {show(n)}")
+        taps = grid_offsets(n)
+    else:
+        if "grid" in lookup:
+            _fail(where / "grid", "is for taps = \"grid\" (this lookup has taps = \"list\")")
+        offsets = lookup.get("offsets")
+        if not isinstance(offsets, list) or not 1 <= len(offsets) <= MAX_TAPS:
+            _fail(where / "offsets", f"must be a list of 1 to {MAX_TAPS} [du, dv, weight] taps, got {show(offsets)}")
+        rows = []
+        for i, tap in enumerate(offsets):
+            ok = isinstance(tap, list) and len(tap) == 3 and all(is_real(x) for x in tap) and \
+                all(abs(x) <= MAX_TEXELS for x in tap[:2]) and 0.0 <= tap[2] <= 1e6
+            if not ok:
+                _fail(where / "offsets" / i, f"must be [du, dv, weight]: offsets in texels within +-{MAX_TEXELS:g}, "
+                      f"weight in [0, 1e6], got {show(tap)}")
+            rows.append([float(x) for x in tap])
+        taps = np.array(rows, dtype=np.float64)
+        if not taps[:, 2].sum() > 0.0:
+            _fail(where / "offsets", "the tap weights sum to 0: at least one weight must be > 0")
+    taps[:, :2] *= scale
+    return np.ascontiguousarray(taps)
+
+
+def engine_filter(doc, source=None) -> EngineFilter:
+    """Check a parsed technique document (a dict) and build its :class:`EngineFilter`;
+    ``source`` (the file) names it in errors."""
+    where = Where(source or "technique file")
+    _keys(doc, TOP_KEYS, where)
+    name = doc.get("name")
+    if not isinstance(name, str) or not name.strip() or len(name) > 200:
+        _fail(where / "name", f"must be a non-empty string (at most 200 characters), got {show(name)}")
+    if name in technique_names():
+        _fail(where / "name", f"'{escape(name)}' is one of shadowlab's own techniques: give the engine filter another name")
+    src = _keys(doc.get("source", {}), SOURCE_KEYS, where / "source")
+    src = {k: _text(src, k, where / "source") for k in src}
+    bias = _keys(doc.get("bias", {}), BIAS_KEYS, where / "bias")
+    lookup = _keys(doc.get("lookup", {}), LOOKUP_KEYS, where / "lookup")
+    light_pass = _keys(doc.get("light_pass", {}), LIGHT_PASS_KEYS, where / "light_pass")
+    wb, wl = where / "bias", where / "lookup"
+    return EngineFilter(
+        name=name, description=_text(doc, "description", where), source=src, path=source,
+        constant=_real(bias, "constant", 0.0, -1.0, 1.0, wb), slope=_real(bias, "slope", 0.0, 0.0, 1.0, wb),
+        slope_form=_choice(bias, "slope_form", ENGINE_SLOPE_FORMS, "one_minus_ndotl", wb),
+        combine=_choice(bias, "combine", ENGINE_BIAS_COMBINES, "sum", wb),
+        divide_by_w=_bool(bias, "divide_by_w", False, wb),
+        normal_offset=_real(bias, "normal_offset", 0.0, 0.0, MAX_WORLD, wb),
+        max_bias=_real(bias, "max", 1.0, -1.0, 1.0, wb),
+        compare=_choice(lookup, "compare", ENGINE_COMPARE_MODES, "nearest", wl),
+        address=_choice(lookup, "address", ENGINE_ADDRESS_MODES, "clamp", wl),
+        taps=_taps(lookup, wl),
+        caster_faces=_choice(light_pass, "faces", CASTER_FACES, "both", where / "light_pass"))
+
+
+def load_technique_file(path) -> EngineFilter:
+    """Read and check a technique file (``.toml`` or ``.json``)."""
+    text_path = str(path)
+    suffix = Path(text_path).suffix.lower()
+    if suffix not in (".toml", ".json"):
+        raise ParameterError(escape(f"{text_path}: a technique file must be .toml or .json"))
+    try:
+        data = read_regular_file(text_path, "technique file", limit=MAX_TECHNIQUE_FILE_BYTES, cls=ParameterError)
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ParameterError(escape(f"{text_path}: a technique file must be UTF-8 text")) from None
+    try:
+        doc = parse_toml(text, text_path) if suffix == ".toml" else parse_json(text, text_path)
+    except ShadowlabError as exc:  # the document readers raise SceneError: here it is a parameter file
+        raise ParameterError(str(exc)) from None
+    return engine_filter(doc, text_path)
+
+
+def preset_names() -> tuple:
+    """Names of the shipped presets (the files shadowlab/presets/NAME.toml), sorted."""
+    return tuple(sorted(p.stem for p in PRESET_DIR.glob("*.toml")))
+
+
+def load_preset(name: str) -> EngineFilter:
+    """The shipped preset ``name`` (e.g. 'three-pcf'); ParameterError naming the choices."""
+    names = preset_names()
+    if not isinstance(name, str) or name not in names:
+        raise ParameterError(f"unknown technique or preset {show(name)}{closest(name, names + technique_names())}; "
+                             f"techniques: {', '.join(technique_names())}; presets: {', '.join(names)}")
+    flt = load_technique_file(PRESET_DIR / f"{name}.toml")
+    return flt
+
+
+def as_engine_filter(technique):
+    """The EngineFilter a technique argument means, or None for one of shadowlab's own
+    techniques: an EngineFilter, a preset name, or a technique document (dict)."""
+    if isinstance(technique, EngineFilter):
+        return technique
+    if isinstance(technique, dict):
+        return engine_filter(technique)
+    if isinstance(technique, str) and technique not in technique_names():
+        return load_preset(technique)
+    return None
+
+
+def technique_label(technique) -> str:
+    """The name to print and record for a technique argument."""
+    return technique.name if isinstance(technique, EngineFilter) else str(technique)
+
+
+def is_finite_filter(flt: EngineFilter) -> bool:
+    """Sanity of a filter built by hand (dataclasses.replace): its numbers are finite."""
+    return all(math.isfinite(x) for x in (flt.constant, flt.slope, flt.normal_offset, flt.max_bias)) and \
+        bool(np.all(np.isfinite(flt.taps)))
