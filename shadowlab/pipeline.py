@@ -14,8 +14,10 @@ import numba
 import numpy as np
 
 from .vocab.constants import __version__
+from .vocab.errors import ParameterError
 from .core.scene import Scene, describe_camera, describe_light
 from .core.buffers import render_gbuffer, render_shadow_map
+from .core.engine_filter import as_engine_filter
 from .core.techniques import visibility
 from .core.shading import depth_to_gray8, shade, to_srgb8
 from .core.files import OutputSet
@@ -27,23 +29,30 @@ PICTURE_FILES = ("shadow_map.png", "gbuffer_depth.png", "gbuffer_normal.png", "g
 
 
 def render(scene: Scene, technique: str = "hard", overrides: dict | None = None):
-    """Run both passes and the technique; returns (sm, gb, vis, image, info dict)."""
-    params = scene.technique_params(technique, overrides)
+    """Run both passes and the technique; returns (sm, gb, vis, image, info dict).
+
+    ``technique``: a technique name, an engine preset name or an EngineFilter (its light pass
+    draws the faces the filter names; it takes no ``overrides``)."""
+    flt = as_engine_filter(technique)
+    params = {} if flt is not None else scene.technique_params(technique, overrides)
+    if flt is not None and overrides:
+        raise ParameterError(f"engine filter '{flt.name}' takes no parameters: edit its technique file")
     t0 = time.perf_counter()
-    sm = render_shadow_map(scene)
+    sm = render_shadow_map(scene, faces=flt.caster_faces if flt is not None else "both")
     t1 = time.perf_counter()
     gb = render_gbuffer(scene)
     t2 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        vis = visibility(gb, sm, technique, **params)
+        vis = visibility(gb, sm, flt if flt is not None else technique, **params)
     t3 = time.perf_counter()
     image = shade(scene, gb, vis)
     t4 = time.perf_counter()
     timings = {"light_pass_s": t1 - t0, "camera_pass_s": t2 - t1, "visibility_s": t3 - t2, "shading_s": t4 - t3}
     for w in caught:
         warnings.warn(w.message, w.category, stacklevel=2)
-    info = {"technique": technique, "params": params, "timings": timings,
+    info = {"technique": technique if flt is None else flt.name,
+            "params": params if flt is None else {"engine_filter": flt.describe()}, "timings": timings,
             "warnings": [str(w.message) for w in caught]}
     return sm, gb, vis, image, info
 

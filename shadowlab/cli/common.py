@@ -17,7 +17,8 @@ import sys
 import numba
 
 from ..vocab.errors import ParameterError
-from ..vocab.params import check_params
+from ..vocab.params import check_params, technique_names
+from ..core.engine_filter import EngineFilter, load_preset, load_technique_file
 from ..core.guards import check_out_path
 
 SCENE_HELP = "scene file (.json or .toml)"
@@ -50,8 +51,28 @@ def check_finite(flag: str, value, lo=None, hi=None) -> None:
         raise ParameterError(f"{flag} must be a finite number{' ' + bounds if bounds else ''}, got {value!r}")
 
 
-def add_technique(p, default="hard", help="visibility technique (default: hard)") -> None:
+def add_technique(p, default="hard", help="visibility technique or engine preset, e.g. three-pcf (default: hard)",
+                  technique_file: bool = True) -> None:
+    """``--technique`` (a shadowlab technique or an engine preset name) and ``--technique-file``."""
     p.add_argument("--technique", "-t", default=default, help=help)
+    if technique_file:
+        p.add_argument("--technique-file", metavar="FILE", help="engine filter described as data (.toml or .json, "
+                       "docs/engine-filters.md); replaces --technique")
+        p.set_defaults(technique_default=default)
+
+
+def resolve_technique(args):
+    """The technique of a command: ``args.technique`` as given (one of shadowlab's own), or an
+    EngineFilter from ``--technique-file`` or a preset name; checked before any work."""
+    path = getattr(args, "technique_file", None)
+    if path is not None:
+        if args.technique != getattr(args, "technique_default", None):
+            raise ParameterError(f"give --technique or --technique-file, not both (got '{args.technique}' and "
+                                 f"'{path}')")
+        return load_technique_file(path)
+    if args.technique is None or args.technique in technique_names():
+        return args.technique
+    return load_preset(args.technique)
 
 
 def add_set(p, per_technique: bool = False, help=None) -> None:
@@ -115,8 +136,13 @@ def parse_set(items, technique: str | None = None) -> dict:
     return out
 
 
-def technique_overrides(args) -> dict:
-    """``--set`` of a command with ``--technique``: ``{key: value}`` for ``args.technique``."""
+def technique_overrides(args, technique=None) -> dict:
+    """``--set`` of a command with ``--technique``: ``{key: value}`` for ``args.technique``
+    (none for an engine filter ``technique``: its file holds every value)."""
+    if isinstance(technique, EngineFilter):
+        if args.set:
+            raise ParameterError(f"--set does not apply to engine filter '{technique.name}': edit its technique file")
+        return {}
     if args.technique is None:  # export: --technique is optional
         if args.set:
             raise ParameterError("--set needs --technique (which technique the parameters are for)")

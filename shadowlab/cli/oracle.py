@@ -19,7 +19,7 @@ from ..measure.oracle import (DEFAULT_MAX_FRACTION, DEFAULT_REFERENCE_SAMPLES, D
 from ..measure.oracle.export import CAMERAS_NAME, GLB_NAME, OBJ_NAME
 from ..measure.oracle.pictures import CHECK_JSON_NAME, CHECK_PNG_NAME
 from .common import (SCENE_HELP, add_out, add_scene, add_set, add_technique, add_threads, apply_threads, check_out,
-                     say, technique_overrides)
+                     resolve_technique, say, technique_overrides)
 
 
 def cmd_export(args) -> int:
@@ -35,7 +35,8 @@ def cmd_export(args) -> int:
 
 def cmd_check(args) -> int:
     apply_threads(args)
-    overrides = technique_overrides(args)
+    technique = resolve_technique(args)
+    overrides = technique_overrides(args, technique)
     check_out(args, (CHECK_JSON_NAME, CHECK_PNG_NAME))
     scene = load_scene(args.scene)
     # Their buffer may be a file of a shadowlab set (docs/outputs.md): say so if it is not the
@@ -43,7 +44,7 @@ def cmd_check(args) -> int:
     theirs = Path(args.theirs)
     for problem in verify_set(theirs.parent, names=[theirs.name]) if theirs.is_file() else []:
         warnings.warn(f"--theirs: {problem}", ShadowlabWarning)  # printed after the verdict
-    result = run_check(scene, args.theirs, technique=args.technique, kind=args.kind, conventions=args.convention,
+    result = run_check(scene, args.theirs, technique=technique, kind=args.kind, conventions=args.convention,
                        auto=args.auto, array=args.array, overrides=overrides, tolerance=args.tolerance,
                        max_fraction=args.max_fraction, reference_samples=args.reference_samples, out_dir=args.out)
     for line in result.lines:
@@ -59,7 +60,7 @@ def register(subparsers) -> None:
     add_scene(p)
     add_out(p)
     add_technique(p, default=None, help="technique whose --set parameters to apply (all techniques' "
-                  "parameters are exported)")
+                  "parameters are exported)", technique_file=False)
     add_set(p)
     add_threads(p)
     p.set_defaults(func=cmd_export)
@@ -68,7 +69,7 @@ def register(subparsers) -> None:
                               "1 differ, 2 bad input")
     add_scene(p, help=SCENE_HELP + " both renderers drew")
     p.add_argument("--theirs", required=True, help="their buffer: .npy, .npz, .png (8/16-bit), .tif/.tiff, .exr")
-    add_technique(p, help="shadowlab technique to compare with (default: hard)")
+    add_technique(p, help="shadowlab technique or engine preset (e.g. three-pcf) to compare with (default: hard)")
     p.add_argument("--kind", default="visibility", choices=KINDS,
                    help="visibility (1 = lit), depth (camera window depth) or shadow_map (light depth); "
                         "default visibility")

@@ -10,16 +10,17 @@ from ..core.scene import load_scene
 from ..demo import demo_scene
 from ..pipeline import PICTURE_FILES, RENDER_FILES, render, write_render
 from ..warmup import warmup
-from .common import (add_out, add_scene, add_set, add_technique, add_threads, apply_threads, check_out, say,
-                     technique_overrides)
+from .common import (add_out, add_scene, add_set, add_technique, add_threads, apply_threads, check_out,
+                     resolve_technique, say, technique_overrides)
 
 
 def _render(args, make_scene, pictures: bool) -> int:
     apply_threads(args)
-    overrides = technique_overrides(args)
+    technique = resolve_technique(args)
+    overrides = technique_overrides(args, technique)
     check_out(args, RENDER_FILES + (PICTURE_FILES if pictures else ()))
     scene = make_scene()
-    sm, gb, vis, image, info = render(scene, args.technique, overrides)
+    sm, gb, vis, image, info = render(scene, technique, overrides)
     write_render(args.out, scene, sm, gb, vis, image, info, pictures=pictures)
     t = info["timings"]
     say(f"{info['technique']}: light pass {t['light_pass_s'] * 1e3:.1f} ms, camera pass "

@@ -198,6 +198,19 @@ def facing_light(triangles: np.ndarray, light) -> np.ndarray:
     return np.einsum("ij,ij->i", normal, np.asarray(light.position, dtype=np.float64) - a) > 0.0
 
 
+def caster_triangles(scene: Scene, faces: str = "both"):
+    """(triangles, kept) the light pass of ``faces`` draws: the (K, 3, 3) float64 triangles
+    and their (K,) indices into ``scene.triangles()`` (None when every triangle is drawn)."""
+    if not isinstance(faces, str) or faces not in CASTER_FACES:
+        raise ParameterError(f"faces must be one of {', '.join(CASTER_FACES)}, got {show(faces)}")
+    tris = check_triangles(scene.triangles())
+    if faces == "both":
+        return tris, None
+    front = facing_light(tris, scene.light)
+    kept = np.flatnonzero(front if faces == "front" else ~front)
+    return np.ascontiguousarray(tris[kept]), kept
+
+
 def render_shadow_map(scene: Scene, faces: str = "both") -> ShadowMap:
     """Rasterize the scene from the light: depth, second depth and linear depth per texel.
 
@@ -207,15 +220,8 @@ def render_shadow_map(scene: Scene, faces: str = "both") -> ShadowMap:
     """
     if not isinstance(scene, Scene):
         raise ParameterError(f"render_shadow_map expects a Scene, got {type(scene).__name__}")
-    if not isinstance(faces, str) or faces not in CASTER_FACES:
-        raise ParameterError(f"faces must be one of {', '.join(CASTER_FACES)}, got {show(faces)}")
     light, caster_faces = scene.light, faces
-    tris = check_triangles(scene.triangles())
-    kept = None
-    if caster_faces != "both":
-        front = facing_light(tris, light)
-        kept = np.flatnonzero(front if caster_faces == "front" else ~front)
-        tris = np.ascontiguousarray(tris[kept])
+    tris, kept = caster_triangles(scene, caster_faces)
     check_memory(scene.camera.width, scene.camera.height, light.resolution, light.faces, len(tris))
     views = light.view_from_world
     proj = check_matrix("the light's clip_from_view", light.clip_from_view)

@@ -15,7 +15,7 @@ EngineFilter, or None for one of shadowlab's own techniques.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -242,6 +242,24 @@ def as_engine_filter(technique):
     if isinstance(technique, str) and technique not in technique_names():
         return load_preset(technique)
     return None
+
+
+# The "more bias" candidate of an engine filter without any bias: a typical constant (window depth).
+CANDIDATE_CONSTANT_BIAS = 1e-3
+
+
+def engine_bias_candidates(flt: EngineFilter, scale: float):
+    """(cause name, filter, parameters {}) of ``flt`` with its bias removed (if it has one) and
+    with ``scale`` times its bias (or CANDIDATE_CONSTANT_BIAS without one): the likely-cause
+    candidates of a check against an engine filter."""
+    if flt.constant > 0 or flt.slope > 0 or flt.normal_offset > 0:
+        yield "bias_too_small", replace(flt, constant=0.0, slope=0.0, normal_offset=0.0), {}
+    if flt.constant > 0 or flt.slope > 0:
+        bigger = replace(flt, constant=min(flt.constant * scale, 1.0), slope=min(flt.slope * scale, 1.0),
+                         max_bias=min(max(flt.max_bias * scale, flt.max_bias), 1.0))
+    else:
+        bigger = replace(flt, constant=CANDIDATE_CONSTANT_BIAS, max_bias=max(flt.max_bias, CANDIDATE_CONSTANT_BIAS))
+    yield "bias_too_large", bigger, {}
 
 
 def technique_label(technique) -> str:

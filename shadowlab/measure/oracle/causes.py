@@ -12,6 +12,7 @@ import numpy as np
 
 from ...vocab.constants import BIASED_TECHNIQUES
 from ...vocab.params import TECHNIQUE_PARAMS, check_params
+from ...core.engine_filter import EngineFilter, engine_bias_candidates
 from ..masks import n_dot_l
 from .conventions import Convention
 from .difference import buffer_difference
@@ -43,6 +44,9 @@ def _half_texel_candidates(kind, scene, gb, sm, technique, params):
 
 def _bias_candidates(technique: str, params: dict):
     """(name, technique, params) of shadowlab with less and with more depth bias."""
+    if isinstance(technique, EngineFilter):  # an engine filter: the same filter, bias removed or scaled up
+        yield from engine_bias_candidates(technique, BIAS_SCALE)
+        return
     if technique not in BIASED_TECHNIQUES:
         return
     if technique == "hard":

@@ -15,6 +15,7 @@ import numpy as np
 from ...vocab.constants import HARD_TECHNIQUES, LIGHT_TYPE_CODES, POINT, __version__
 from ...vocab.errors import ParameterError, closest
 from ...core.buffers import render_gbuffer, render_shadow_map
+from ...core.engine_filter import as_engine_filter
 from ..reference import reference_visibility
 from .causes import likely_causes
 from .conventions import DepthFrame, has_channels, parse_convention, plausible_conventions, select_channel, to_shadowlab
@@ -95,7 +96,9 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
     """
     if kind not in KINDS:
         raise ParameterError(f"unknown --kind '{kind}'{closest(kind, KINDS)}; choose one of {', '.join(KINDS)}")
-    params = scene.technique_params(technique, overrides)
+    engine = as_engine_filter(technique)  # an engine filter (preset, file) has no parameters
+    technique = engine if engine is not None else technique
+    params = {} if engine is not None else scene.technique_params(technique, overrides)
     tol = DEFAULT_TOLERANCE[kind] if tolerance is None else float(tolerance)
     if not (math.isfinite(tol) and tol >= 0):
         raise ParameterError(f"--tolerance must be a finite number >= 0, got {tolerance!r}")
@@ -112,7 +115,8 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
     tol = max(tol, 0.5 * loaded.quantum)
     raw = _fit_layout(loaded.data, kind, scene)
 
-    sm, gb = buffers if buffers is not None else (render_shadow_map(scene), render_gbuffer(scene))
+    sm, gb = buffers if buffers is not None else (
+        render_shadow_map(scene, faces=engine.caster_faces if engine is not None else "both"), render_gbuffer(scene))
     ours = our_buffer(kind, gb, sm, technique, params)
     if kind == "depth":
         cam = scene.camera
@@ -171,8 +175,8 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
         "format": CHECK_FORMAT, "version": EXPORT_VERSION, "shadowlab_version": __version__,
         "verdict": "agree" if agree else "differ", "exit_status": 0 if agree else 1,
         "scene": {"source": scene.source, "digest": scene.digest},
-        "kind": kind, "technique": technique if kind == "visibility" else None,
-        "params": params if kind == "visibility" else None,
+        "kind": kind, "technique": (technique if engine is None else engine.name) if kind == "visibility" else None,
+        "params": (params if engine is None else {"engine_filter": engine.describe()}) if kind == "visibility" else None,
         "theirs": {"path": loaded.path, "encoding": loaded.encoding, "array": loaded.array,
                    "shape": list(loaded.data.shape), "quantum": loaded.quantum},
         "convention": {"given": base.tokens(), "used": used.tokens(), "auto": bool(auto)},
@@ -204,7 +208,8 @@ def _reference_quality(scene, gb, kind, technique, theirs, ours, tol, samples) -
         return {"skipped": "the camera sees no surface: there is no shadow to compare with the reference"}
     if not np.isfinite(theirs[mask]).any():
         return {"skipped": "their buffer has no finite value on a surface the camera sees"}
-    n = 1 if technique in HARD_TECHNIQUES else int(samples)
+    hard = technique.hard if hasattr(technique, "hard") else technique in HARD_TECHNIQUES
+    n = 1 if hard else int(samples)
     ref = reference_visibility(scene, gb, samples=n).astype(np.float64)
     out = {"samples": n, "kind": "hard" if n == 1 else "soft"}
     for name, buf in (("theirs", theirs), ("ours", ours)):

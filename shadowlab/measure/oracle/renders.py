@@ -7,6 +7,7 @@ import warnings
 
 import numpy as np
 
+from ...core.buffers import caster_triangles
 from ...core.raster import rasterize
 from ...core.techniques import visibility
 
@@ -25,7 +26,7 @@ def shifted_shadow_map(scene, sm, du: float, dv: float):
     what a renderer with a half-texel viewport offset (D3D9-style pixel centres) stores."""
     r = sm.resolution
     proj = shift_matrix(du, dv, r, r) @ sm.light_proj
-    tris = scene.triangles()
+    tris = caster_triangles(scene, sm.caster_faces)[0]  # the faces their light pass draws
     res = [rasterize(tris, view, proj, r, r) for view in sm.light_view]
     return dataclasses.replace(sm, depth=np.stack([x.depth for x in res]),
                                second_depth=np.stack([x.second_depth for x in res]),
