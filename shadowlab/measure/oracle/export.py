@@ -15,6 +15,7 @@ from ...vocab.params import TECHNIQUE_PARAMS, check_params, technique_names
 from ...vocab.patterns import PIXEL_HASH_GLSL, grid_taps, pixel_hash_vectors, poisson_disk, vogel_disk
 from ...core.files import OutputSet, json_bytes
 from ...core.scene import describe_camera, describe_light
+from .poses import add_camera_and_light, camera_poses, light_poses
 
 EXPORT_FORMAT = "shadowlab-oracle-export"
 # Version of the oracle's documents (cameras.json and check.json).
@@ -36,12 +37,13 @@ def soup_mesh(scene):
 
 
 def glb_bytes(scene) -> bytes:
-    """glTF 2.0 binary of the soup (float32 positions and normals, one mesh, one node)."""
+    """glTF 2.0 binary of the soup (float32 positions and normals, one mesh node) with the camera
+    (a glTF camera node) and the light (a KHR_lights_punctual node), see :mod:`.poses`."""
     import trimesh
 
     soup = trimesh.Scene()
     soup.add_geometry(soup_mesh(scene), geom_name="shadowlab_soup", node_name="shadowlab_soup")
-    return soup.export(file_type="glb")
+    return add_camera_and_light(soup.export(file_type="glb"), scene.camera, scene.light)
 
 
 def obj_text(scene) -> str:
@@ -144,14 +146,15 @@ def export_description(scene, technique: str | None = None, overrides: dict | No
         clip_from_view=_matrix(light_proj),
         clip_from_world=([_matrix(light_proj @ v) for v in views] if point
                          else _matrix(light_proj @ views[0])),
-        viewport=[0, 0, light.resolution, light.resolution])
+        viewport=[0, 0, light.resolution, light.resolution], poses=light_poses(light))
     if point:
         light_out["face_names"] = list(CUBE_FACE_NAMES)
         light_out["face_rule"] = ("a point P goes to the face of the major axis of P - position (GL order "
                                   "+X -X +Y -Y +Z -Z), ties to the lower face index")
     camera_out = dict(describe_camera(cam))
     camera_out.update(view_from_world=_matrix(cam.view_from_world), clip_from_view=_matrix(cam.clip_from_view),
-                      clip_from_world=_matrix(cam.clip_from_world), viewport=[0, 0, cam.width, cam.height])
+                      clip_from_world=_matrix(cam.clip_from_world), viewport=[0, 0, cam.width, cam.height],
+                      poses=camera_poses(cam))
     doc = {
         "format": EXPORT_FORMAT, "version": EXPORT_VERSION, "shadowlab_version": __version__,
         "conventions": {
@@ -173,7 +176,8 @@ def export_description(scene, technique: str | None = None, overrides: dict | No
         "files": {
             "glb": {"name": GLB_NAME, "precision": "float32 (glTF 2.0 accessors are float32)",
                     "layout": "one mesh 'shadowlab_soup', 3 vertices per triangle (not welded), triangles "
-                              "in shadowlab's order; NORMAL = shading normals"},
+                              "in shadowlab's order; NORMAL = shading normals; nodes 'shadowlab_camera' (glTF "
+                              "camera) and 'shadowlab_light' (KHR_lights_punctual)"},
             "obj": {"name": OBJ_NAME, "precision": f"{OBJ_DIGITS} significant digits: float64 exact",
                     "layout": "vertex 3t+k is corner k of triangle t; one 'o' group per mesh"},
         },
