@@ -16,6 +16,7 @@ This module is a front end: it may import from every layer.
 from .core.buffers import GBuffer, ShadowMap, interpolate, render_gbuffer, render_shadow_map
 from .core.raster import rasterize
 from .core.scene import Camera, Light, Mesh, Scene, build_mesh, load_scene, scene_from_dict
+from .core.engine_filter import EngineFilter, engine_filter, load_preset, load_technique_file, preset_names
 from .core.shading import shade
 from .core.techniques import visibility
 from .measure.reference import reference_visibility
@@ -29,4 +30,4 @@ __all__ = ["Camera", "Light", "Mesh", "Scene", "GBuffer", "ShadowMap", "load_sce
            "render_shadow_map", "render_gbuffer", "interpolate", "rasterize", "visibility", "shade",
            "reference_visibility", "warmup", "technique_names", "TECHNIQUE_PARAMS", "ShadowlabError", "SceneError",
            "MeshError", "ParameterError", "ResourceError", "OutputError", "ShadowlabWarning", "__version__",
-           "sweep", "tune"]
+           "sweep", "tune", "EngineFilter", "engine_filter", "load_preset", "load_technique_file", "preset_names"]
