@@ -183,7 +183,7 @@ def test_visibility_refuses_a_map_of_the_wrong_faces_and_parameters():
         sl.visibility(gb, sm, "three-pcf")
     with pytest.raises(sl.ParameterError, match="takes no parameters"):
         sl.visibility(gb, render_shadow_map(scene, faces="back"), "three-pcf", size=3)
-    with pytest.raises(sl.ParameterError, match="unknown technique or preset 'three-pfc'.*three-pcf"):
+    with pytest.raises(sl.ParameterError, match="unknown technique 'three-pfc'.*three-pcf"):
         sl.visibility(gb, sm, "three-pfc")
 
 
@@ -238,7 +238,7 @@ def test_cli_bad_technique_file_is_one_line_exit_2_nothing_written(tmp_path, con
 
 def test_cli_unknown_preset_and_set_on_a_preset(tmp_path):
     proc = _cli("render", str(EXAMPLES / "demo.json"), "--technique", "three-pcx", "--out", str(tmp_path / "o"))
-    assert proc.returncode == 2 and "unknown technique or preset 'three-pcx' (did you mean 'three-pcf'?)" in proc.stderr
+    assert proc.returncode == 2 and "unknown technique 'three-pcx' (did you mean 'three-pcf'?)" in proc.stderr
     proc = _cli("render", str(EXAMPLES / "demo.json"), "-t", "three-pcf", "--set", "size=3", "--out", str(tmp_path / "o"))
     assert proc.returncode == 2 and "--set does not apply to engine filter 'three-pcf'" in proc.stderr
     assert not (tmp_path / "o").exists()

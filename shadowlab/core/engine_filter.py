@@ -226,8 +226,8 @@ def load_preset(name: str) -> EngineFilter:
     """The shipped preset ``name`` (e.g. 'three-pcf'); ParameterError naming the choices."""
     names = preset_names()
     if not isinstance(name, str) or name not in names:
-        raise ParameterError(f"unknown technique or preset {show(name)}{closest(name, names + technique_names())}; "
-                             f"techniques: {', '.join(technique_names())}; presets: {', '.join(names)}")
+        raise ParameterError(f"unknown technique {show(name)}{closest(name, technique_names() + names)}; "
+                             f"techniques: {', '.join(technique_names())}; engine presets: {', '.join(names)}")
     flt = load_technique_file(PRESET_DIR / f"{name}.toml")
     return flt
 
