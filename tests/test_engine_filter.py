@@ -2,6 +2,7 @@
 against a naive per-pixel implementation in plain Python / NumPy (docs/engine-filters.md)."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -62,14 +63,20 @@ def naive_engine(gb, sm, flt) -> np.ndarray:
     for row, col in zip(*np.nonzero(gb.mask)):
         p = gb.position[row, col].astype(np.float64)
         n = gb.geometric_normal[row, col].astype(np.float64)
-        q = p + flt.normal_offset * n
+        to_light = to_light_dir if directional else (sm.position - p) / np.linalg.norm(sm.position - p)
+        offset = flt.normal_offset
+        if flt.normal_offset_units == "texels":  # a texel's world width at p's linear depth
+            lin = 1.0 if directional else -(sm.light_view[0] @ np.append(p, 1.0))[2]
+            offset *= 2.0 / (sm.light_proj[0, 0] * res) * lin
+        if flt.normal_offset_scale == "sin_theta":
+            offset *= math.sqrt(max(1.0 - min(max(float(n @ to_light), 0.0), 1.0) ** 2, 0.0))
+        q = p + offset * n
         x, y, z, w = clip_from_world @ np.append(q, 1.0)
         if w <= 0:
             continue
         u, v, d = (x / w + 1) / 2 * res, (1 - y / w) / 2 * res, 0.5 * z / w + 0.5
         if not (0 <= u < res and 0 <= v < res and 0 <= d <= 1):
             continue
-        to_light = to_light_dir if directional else (sm.position - p) / np.linalg.norm(sm.position - p)
         c = min(max(float(n @ to_light), 0.0), 1.0)
         term = flt.slope * (math.sqrt(1 - c * c) / max(c, 1e-6) if flt.slope_form == "tan" else 1 - c)
         bias = min(max(term, flt.constant) if flt.combine == "max" else flt.constant + term, flt.max_bias)
@@ -111,6 +118,7 @@ def test_each_compare_and_address_mode_matches_the_naive_lookup(compare, address
     {"constant": 1e-4, "slope": 2e-3, "slope_form": "tan", "combine": "sum", "max": 0.01},
     {"constant": 0.05, "slope": 0.1, "combine": "max", "divide_by_w": True},
     {"constant": 0.0, "normal_offset": 0.05},
+    {"constant": 0.0, "normal_offset": 1.5, "normal_offset_units": "texels", "normal_offset_scale": "sin_theta"},
 ])
 def test_bias_forms_match_the_naive_lookup(bias):
     flt = _filter(bias=bias, lookup={"compare": "bilinear", "taps": "list",
@@ -150,6 +158,46 @@ def test_three_presets_are_the_shader_filters():
     for name in sl.preset_names():
         flt = sl.load_preset(name)
         assert flt.source["repository"].startswith("https://github.com/") and flt.source["version"]
+
+
+@pytest.mark.parametrize("preset", ["filament-pcf-hard", "filament-pcf-low", "three-pcf"])
+def test_presets_match_the_naive_lookup(preset):
+    _agree(spot_scene(), sl.load_preset(preset))
+
+
+def test_filament_pcf_low_is_castanos_four_tap_lookup():
+    # Filament's ShadowSample_PCF_Low, written from the shader's four hardware-PCF taps (their
+    # positions and weights from st = fract(uv + 0.5)), against the preset's 3 x 3 tent.
+    scene = spot_scene()
+    gb = sl.render_gbuffer(scene)
+    flt = sl.load_preset("filament-pcf-low")
+    sm = render_shadow_map(scene, faces=flt.caster_faces)
+    no_offset = dataclasses.replace(flt, normal_offset=0.0)
+    ours = sl.visibility(gb, sm, no_offset).astype(np.float64)
+    res, depth = sm.resolution, sm.depth[0].astype(np.float64)
+    clip_from_world = sm.light_proj @ sm.light_view[0]
+
+    def hw_pcf(u, v, d):  # bilinear comparisons around (u, v), texels, clamped addressing
+        c0, r0 = math.floor(u - 0.5), math.floor(v - 0.5)
+        fu, fv = u - 0.5 - c0, v - 0.5 - r0
+        at = lambda c, r: float(d <= depth[min(max(r, 0), res - 1), min(max(c, 0), res - 1)])  # noqa: E731
+        return ((1 - fu) * (1 - fv) * at(c0, r0) + fu * (1 - fv) * at(c0 + 1, r0) + (1 - fu) * fv * at(c0, r0 + 1)
+                + fu * fv * at(c0 + 1, r0 + 1))
+
+    worst = 0.0
+    for row, col in zip(*np.nonzero(gb.mask)):
+        x, y, z, w = clip_from_world @ np.append(gb.position[row, col].astype(np.float64), 1.0)
+        u, v, d = (x / w + 1) / 2 * res, (1 - y / w) / 2 * res, 0.5 * z / w + 0.5
+        if not (0 <= u < res and 0 <= v < res and 0 <= d <= 1):
+            continue
+        su, sv = (u + 0.5) % 1.0, (v + 0.5) % 1.0
+        bu, bv = math.floor(u + 0.5) - 0.5, math.floor(v + 0.5) - 0.5
+        uw, vw = (3 - 2 * su, 1 + 2 * su), (3 - 2 * sv, 1 + 2 * sv)
+        us = (bu + (2 - su) / uw[0] - 1, bu + su / uw[1] + 1)
+        vs = (bv + (2 - sv) / vw[0] - 1, bv + sv / vw[1] + 1)
+        acc = sum(uw[i] * vw[j] * hw_pcf(us[i], vs[j], d) for i in range(2) for j in range(2)) / 16.0
+        worst = max(worst, abs(acc - ours[row, col]))
+    assert worst < 1e-5
 
 
 def test_three_pcfsoft_is_its_4x4_weighted_lookup():

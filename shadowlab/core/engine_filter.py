@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..vocab.constants import (CASTER_FACES, ENGINE_ADDRESS_MODES, ENGINE_BIAS_COMBINES, ENGINE_COMPARE_MODES,
-                               ENGINE_SLOPE_FORMS, ENGINE_TAP_LAYOUTS, MAX_ENGINE_GRID, MAX_TAPS, MAX_TEXELS,
+                               ENGINE_OFFSET_SCALES, ENGINE_OFFSET_UNITS, ENGINE_SLOPE_FORMS, ENGINE_TAP_LAYOUTS, MAX_ENGINE_GRID, MAX_TAPS, MAX_TEXELS,
                                MAX_WORLD)
 from ..vocab.errors import ParameterError, ShadowlabError, closest, escape, show
 from ..vocab.params import technique_names
@@ -33,7 +33,8 @@ MAX_TECHNIQUE_FILE_BYTES = 1 << 20
 
 TOP_KEYS = ("name", "description", "source", "bias", "lookup", "light_pass")
 SOURCE_KEYS = ("engine", "repository", "file", "version", "url", "notes")
-BIAS_KEYS = ("constant", "slope", "slope_form", "combine", "divide_by_w", "normal_offset", "max")
+BIAS_KEYS = ("constant", "slope", "slope_form", "combine", "divide_by_w", "normal_offset", "normal_offset_units",
+             "normal_offset_scale", "max")
 LOOKUP_KEYS = ("compare", "address", "taps", "grid", "offsets", "scale")
 LIGHT_PASS_KEYS = ("faces",)
 
@@ -46,8 +47,9 @@ class EngineFilter:
     ('sum': constant + slope term; 'max': max(slope term, constant)); the slope term is
     ``slope * (1 - n.l)`` or ``slope * tan(theta)`` (``slope_form``); the total is clamped to
     ``max_bias`` and, with ``divide_by_w``, divided by the receiver's clip-space w (its
-    linear light depth, perspective lights). ``normal_offset``: world units along the
-    geometric normal before the lookup.
+    linear light depth, perspective lights). ``normal_offset``: along the geometric normal
+    before the lookup, in ``normal_offset_units`` ('world', or 'texels': the map texel's world
+    size at the receiver), times sin(theta) with ``normal_offset_scale`` 'sin_theta'.
     Lookup: ``compare`` (ENGINE_COMPARE_MODES), ``address`` (ENGINE_ADDRESS_MODES), ``taps``
     an (N, 3) float64 array of (du, dv, weight), texels (u along columns, v along rows down),
     relative to the receiver's map position; visibility = sum(w lit) / sum(w).
@@ -64,6 +66,8 @@ class EngineFilter:
     combine: str = "sum"
     divide_by_w: bool = False
     normal_offset: float = 0.0
+    normal_offset_units: str = "world"
+    normal_offset_scale: str = "none"
     max_bias: float = 1.0
     caster_faces: str = "both"
     description: str = ""
@@ -80,7 +84,8 @@ class EngineFilter:
         return {"name": self.name, "path": self.path, "source": dict(self.source),
                 "bias": {"constant": self.constant, "slope": self.slope, "slope_form": self.slope_form,
                          "combine": self.combine, "divide_by_w": self.divide_by_w,
-                         "normal_offset": self.normal_offset, "max": self.max_bias},
+                         "normal_offset": self.normal_offset, "normal_offset_units": self.normal_offset_units,
+                         "normal_offset_scale": self.normal_offset_scale, "max": self.max_bias},
                 "lookup": {"compare": self.compare, "address": self.address, "taps": "list",
                            "offsets": self.taps.tolist()},
                 "light_pass": {"faces": self.caster_faces}}
@@ -192,6 +197,8 @@ def engine_filter(doc, source=None) -> EngineFilter:
         combine=_choice(bias, "combine", ENGINE_BIAS_COMBINES, "sum", wb),
         divide_by_w=_bool(bias, "divide_by_w", False, wb),
         normal_offset=_real(bias, "normal_offset", 0.0, 0.0, MAX_WORLD, wb),
+        normal_offset_units=_choice(bias, "normal_offset_units", ENGINE_OFFSET_UNITS, "world", wb),
+        normal_offset_scale=_choice(bias, "normal_offset_scale", ENGINE_OFFSET_SCALES, "none", wb),
         max_bias=_real(bias, "max", 1.0, -1.0, 1.0, wb),
         compare=_choice(lookup, "compare", ENGINE_COMPARE_MODES, "nearest", wl),
         address=_choice(lookup, "address", ENGINE_ADDRESS_MODES, "clamp", wl),

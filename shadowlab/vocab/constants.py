@@ -79,6 +79,9 @@ ENGINE_ADDRESS_MODES = ("clamp", "border_lit", "border_shadow", "repeat")
 ENGINE_SLOPE_FORMS = ("one_minus_ndotl", "tan")
 ENGINE_BIAS_COMBINES = ("sum", "max")
 ENGINE_TAP_LAYOUTS = ("grid", "list")
+# Units of an engine filter's normal offset, and its scaling by the angle to the light.
+ENGINE_OFFSET_UNITS = ("world", "texels")
+ENGINE_OFFSET_SCALES = ("none", "sin_theta")
 # Which faces (winding as seen from the light; counter-clockwise = front, as glTF) the light
 # pass of an engine draws into its shadow map.
 CASTER_FACES = ("both", "front", "back")

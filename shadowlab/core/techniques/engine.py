@@ -1,6 +1,7 @@
 """An engine's shadow lookup, described as data (an :class:`~shadowlab.core.engine_filter.EngineFilter`).
 
-Per pixel: the receiver (moved by the filter's normal offset, in world units), its bias
+Per pixel: the receiver (moved by the filter's normal offset, world units or texels, optionally
+times sin(theta)), its bias
 (constant and slope terms combined by sum or max, clamped, optionally divided by the
 receiver's clip-space w), then a weighted sum over the filter's taps. A tap at map position
 (u, v) = (receiver u + du, receiver v + dv), in texels, is judged by its compare mode:
@@ -47,15 +48,26 @@ class EngineSettings(NamedTuple):
     combine_max: bool
     divide_by_w: bool
     normal_offset: float
+    offset_texels: bool
+    offset_sin_theta: bool
     max_bias: float
 
 
 @njit(cache=True)
-def _offset_receiver(surf, light, row, col, offset):
-    """The receiver at (row, col) looked up from p + offset n (world units)."""
+def _offset_receiver(surf, light, row, col, s):
+    """The receiver at (row, col) looked up from p + offset n: ``s.normal_offset`` world units,
+    or texels (the texel's world size at p), times sin(theta) with ``s.offset_sin_theta``."""
     r = receiver_at(surf, light, row, col, 0.0)
-    if not surf.mask[row, col] or offset == 0.0:
+    if not surf.mask[row, col] or s.normal_offset == 0.0:
         return r
+    offset = s.normal_offset
+    if s.offset_texels:
+        # r.linear is p's linear depth (receiver_at without offset): the texel's size there.
+        offset *= light.texel_factor if light.ltype == DIRECTIONAL else light.texel_factor * max(r.linear, 0.0)
+    if s.offset_sin_theta:
+        lx, ly, lz = light_direction(light, r.p)
+        c = min(max(r.n[0] * lx + r.n[1] * ly + r.n[2] * lz, 0.0), 1.0)
+        offset *= math.sqrt(max(1.0 - c * c, 0.0))
     qx, qy, qz = r.p[0] + r.n[0] * offset, r.p[1] + r.n[1] * offset, r.p[2] + r.n[2] * offset
     face = face_of_point(light, qx, qy, qz)
     u, v, d, lin, ok = project_in_face(light, face, qx, qy, qz)
@@ -130,7 +142,7 @@ def _engine_kernel(surf, light, depth_map, taps, s, out):
         total += taps[k, 2]
     for row in prange(height):
         for col in range(width):
-            r = _offset_receiver(surf, light, row, col, s.normal_offset)
+            r = _offset_receiver(surf, light, row, col, s)
             if not r.inside:
                 out[row, col] = 1.0  # background or outside the light frustum: lit
                 continue
@@ -146,7 +158,8 @@ def engine_settings(flt) -> EngineSettings:
     """The kernel's record of an EngineFilter."""
     return EngineSettings(ENGINE_COMPARE_MODES.index(flt.compare), ENGINE_ADDRESS_MODES.index(flt.address),
                           float(flt.constant), float(flt.slope), flt.slope_form == "tan", flt.combine == "max",
-                          bool(flt.divide_by_w), float(flt.normal_offset), float(flt.max_bias))
+                          bool(flt.divide_by_w), float(flt.normal_offset), flt.normal_offset_units == "texels",
+                          flt.normal_offset_scale == "sin_theta", float(flt.max_bias))
 
 
 def engine_visibility(gb, sm, flt) -> np.ndarray:
