@@ -160,7 +160,7 @@ def test_three_presets_are_the_shader_filters():
         assert flt.source["repository"].startswith("https://github.com/") and flt.source["version"]
 
 
-@pytest.mark.parametrize("preset", ["filament-pcf-hard", "filament-pcf-low", "three-pcf"])
+@pytest.mark.parametrize("preset", ["filament-pcf-hard", "filament-pcf-low", "three-pcf", "babylon-pcf"])
 def test_presets_match_the_naive_lookup(preset):
     _agree(spot_scene(), sl.load_preset(preset))
 
@@ -196,6 +196,41 @@ def test_filament_pcf_low_is_castanos_four_tap_lookup():
         us = (bu + (2 - su) / uw[0] - 1, bu + su / uw[1] + 1)
         vs = (bv + (2 - sv) / vw[0] - 1, bv + sv / vw[1] + 1)
         acc = sum(uw[i] * vw[j] * hw_pcf(us[i], vs[j], d) for i in range(2) for j in range(2)) / 16.0
+        worst = max(worst, abs(acc - ours[row, col]))
+    assert worst < 1e-5
+
+
+def test_babylon_pcf_is_its_nine_tap_pcf5_lookup():
+    # Babylon's computeShadowWithPCF5, written from the shader's nine hardware-PCF taps, against
+    # the preset's 5 x 5 grid (with the preset's bias, which is a plain constant).
+    scene = spot_scene()
+    gb = sl.render_gbuffer(scene)
+    flt = sl.load_preset("babylon-pcf")
+    sm = render_shadow_map(scene, faces=flt.caster_faces)
+    ours = sl.visibility(gb, sm, flt).astype(np.float64)
+    res, depth = sm.resolution, sm.depth[0].astype(np.float64)
+    clip_from_world = sm.light_proj @ sm.light_view[0]
+
+    def hw_pcf(u, v, d):
+        c0, r0 = math.floor(u - 0.5), math.floor(v - 0.5)
+        fu, fv = u - 0.5 - c0, v - 0.5 - r0
+        at = lambda c, r: float(d <= depth[min(max(r, 0), res - 1), min(max(c, 0), res - 1)])  # noqa: E731
+        return ((1 - fu) * (1 - fv) * at(c0, r0) + fu * (1 - fv) * at(c0 + 1, r0) + (1 - fu) * fv * at(c0, r0 + 1)
+                + fu * fv * at(c0 + 1, r0 + 1))
+
+    worst = 0.0
+    for row, col in zip(*np.nonzero(gb.mask)):
+        x, y, z, w = clip_from_world @ np.append(gb.position[row, col].astype(np.float64), 1.0)
+        u, v, d = (x / w + 1) / 2 * res, (1 - y / w) / 2 * res, 0.5 * z / w + 0.5
+        if not (0 <= u < res and 0 <= v < res and 0 <= d <= 1):
+            continue
+        d -= 0.5 * 0.00005  # the caster's +bias on clip z (times w) is +bias / 2 in window depth
+        su, sv = (u + 0.5) % 1.0, (v + 0.5) % 1.0
+        bu, bv = math.floor(u + 0.5) - 0.5, math.floor(v + 0.5) - 0.5
+        ws = lambda s: (4 - 3 * s, 7.0, 1 + 3 * s)  # noqa: E731
+        ps = lambda b, s: (b + (3 - 2 * s) / (4 - 3 * s) - 2, b + (3 + s) / 7, b + s / (1 + 3 * s) + 2)  # noqa: E731
+        uw, vw, us, vs = ws(su), ws(sv), ps(bu, su), ps(bv, sv)
+        acc = sum(uw[i] * vw[j] * hw_pcf(us[i], vs[j], d) for i in range(3) for j in range(3)) / 144.0
         worst = max(worst, abs(acc - ours[row, col]))
     assert worst < 1e-5
 
