@@ -14,6 +14,7 @@ import pytest
 
 import shadowlab as sl
 from shadowlab.core.buffers import render_shadow_map
+from shadowlab.measure.report import plan_runs, run_compare
 from shadowlab.vocab.constants import ENGINE_ADDRESS_MODES, ENGINE_COMPARE_MODES
 from tests.scenes import grazing_scene
 
@@ -325,3 +326,17 @@ def test_cli_unknown_preset_and_set_on_a_preset(tmp_path):
     proc = _cli("render", str(EXAMPLES / "demo.json"), "-t", "three-pcf", "--set", "size=3", "--out", str(tmp_path / "o"))
     assert proc.returncode == 2 and "--set does not apply to engine filter 'three-pcf'" in proc.stderr
     assert not (tmp_path / "o").exists()
+
+
+def test_compare_runs_engine_presets_as_rows(tmp_path):
+    # A preset is a row of compare, measured like any technique, with its own (culled) light pass.
+    scene = spot_scene(resolution=64, width=48, height=36)
+
+    res = run_compare(scene, plan_runs(["hard", "three-pcf", "three-basic"], sweeps=[]), samples=4, progress=False)
+    rows = {r["label"]: r for r in res["runs"]}
+    assert rows["three-pcf"]["reference"] == "soft" and rows["three-basic"]["reference"] == "hard"
+    gb = sl.render_gbuffer(scene)
+    want = sl.visibility(gb, render_shadow_map(scene, faces="back"), "three-pcf")
+    np.testing.assert_array_equal(rows["three-pcf"]["vis"], want)
+    proc = _cli("compare", str(EXAMPLES / "demo.json"), "--techniques", "hard,three-pcx", "--out", str(tmp_path / "c"))
+    assert proc.returncode == 2 and "did you mean 'three-pcf'" in proc.stderr and not (tmp_path / "c").exists()

@@ -33,6 +33,7 @@ import numpy as np
 from ..vocab.constants import MAX_SIDE
 from ..vocab.errors import ParameterError, closest
 from ..vocab.params import TECHNIQUE_PARAMS, check_seed
+from ..core.engine_filter import preset_names
 from ..core.scene import load_scene
 from ..core.buffers import render_gbuffer
 from ..core.files import OutputSet
@@ -81,10 +82,12 @@ def parse_techniques(text) -> list:
     names = [n.strip() for n in text.split(",") if n.strip()]
     if not names:
         raise ParameterError("--techniques needs at least one technique name")
+    presets = preset_names()
     for n in names:
-        if n not in TECHNIQUE_PARAMS:
-            raise ParameterError(f"--techniques: unknown technique '{n}'{closest(n, TECHNIQUE_PARAMS)}; "
-                                 f"choose from {', '.join(TECHNIQUE_PARAMS)}")
+        if n not in TECHNIQUE_PARAMS and n not in presets:
+            raise ParameterError(f"--techniques: unknown technique '{n}'{closest(n, tuple(TECHNIQUE_PARAMS) + presets)}; "
+                                 f"choose from {', '.join(TECHNIQUE_PARAMS)} or an engine preset "
+                                 f"({', '.join(presets)})")
     return list(dict.fromkeys(names))
 
 

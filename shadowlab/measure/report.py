@@ -41,6 +41,7 @@ parameters ``{technique: {key: value}}`` apply to every run of a technique (base
 """
 from __future__ import annotations
 
+import functools
 import math
 import time
 import warnings
@@ -54,6 +55,7 @@ from ..vocab.params import TECHNIQUE_PARAMS, check_params, check_seed
 from ..core.scene import describe_camera, describe_light
 from ..core.buffers import render_gbuffer, render_shadow_map
 from ..core.techniques import visibility
+from ..core.engine_filter import load_preset, preset_names
 from ..core.files import OutputSet
 from . import metrics
 from .raytrace import RayCaster
@@ -107,7 +109,15 @@ class Run:
 
     @property
     def reference(self) -> str:
-        return "hard" if self.technique in HARD_TECHNIQUES else "soft"
+        engine = _engine(self.technique)
+        hard = engine.hard if engine is not None else self.technique in HARD_TECHNIQUES
+        return "hard" if hard else "soft"
+
+
+@functools.lru_cache(maxsize=None)
+def _engine(technique: str):
+    """The engine preset a run's technique names (an EngineFilter), or None for shadowlab's own."""
+    return load_preset(technique) if technique not in TECHNIQUE_PARAMS and technique in preset_names() else None
 
 
 def _fmt_value(v):
@@ -117,6 +127,10 @@ def _fmt_value(v):
 
 
 def _check(where, technique, params):
+    if _engine(technique) is not None:
+        if params:
+            raise ParameterError(f"{where}: engine preset '{technique}' takes no parameters")
+        return
     try:
         check_params(technique, params)
     except ParameterError as exc:
@@ -129,7 +143,7 @@ def _sweep_runs(sweep: Sweep, techniques, fixed) -> list:
     if sweep.technique is not None:
         targets = [sweep.technique]
     else:
-        targets = [t for t in techniques if sweep.key in TECHNIQUE_PARAMS[t]]
+        targets = [t for t in techniques if sweep.key in TECHNIQUE_PARAMS.get(t, {})]
         if not targets:
             raise ParameterError(f"sweep '{sweep.spec}': none of the techniques {', '.join(techniques)} "
                                  f"has a parameter '{sweep.key}'")
@@ -220,15 +234,21 @@ def run_compare(scene, runs, samples: int = 256, seed: int = 0, progress: bool =
 
         iterator = tqdm(runs, desc="techniques", unit="run")
     warmed = set()
+    maps = {"both": sm}  # an engine preset's light pass may draw only front or back faces
     for run in iterator:
-        params = scene.technique_params(run.technique, run.params)
+        engine = _engine(run.technique)
+        params = {} if engine is not None else scene.technique_params(run.technique, run.params)
+        faces = engine.caster_faces if engine is not None else "both"
+        if faces not in maps:
+            maps[faces] = render_shadow_map(scene, faces=faces)
+        run_sm = maps[faces]
         if run.technique not in warmed:
-            _warm_up(gb, sm, run.technique, params)
+            _warm_up(gb, run_sm, run.technique, params)
             warmed.add(run.technique)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             t0 = time.perf_counter()
-            vis = visibility(gb, sm, run.technique, **params)
+            vis = visibility(gb, run_sm, run.technique, **params)
             seconds = time.perf_counter() - t0
         primary = run.reference
         other = "soft" if primary == "hard" else "hard"
