@@ -126,3 +126,17 @@ def test_glb_triangles_are_unchanged_by_the_nodes(tmp_path):
     loaded = trimesh.load(str(tmp_path / "scene.glb"), force="mesh", process=False)
     tris = np.asarray(loaded.vertices)[np.asarray(loaded.faces)]
     np.testing.assert_allclose(tris, scene.triangles().astype(np.float32), atol=0)
+
+
+def test_export_with_an_engine_preset_describes_it(tmp_path):
+    import subprocess
+    import sys
+    run = lambda *a: subprocess.run([sys.executable, "-m", "shadowlab.cli", "export", str(EXAMPLES / "demo.json"),  # noqa: E731
+                                     *a], capture_output=True, text=True, timeout=300)
+    proc = run("-t", "three-pcfsoft", "--out", str(tmp_path / "e"))
+    assert proc.returncode == 0, proc.stderr
+    doc = json.load(open(tmp_path / "e" / "cameras.json"))
+    assert doc["engine_filter"]["name"] == "three-pcfsoft" and doc["engine_filter"]["light_pass"]["faces"] == "back"
+    assert len(doc["engine_filter"]["lookup"]["offsets"]) == 9
+    proc = run("-t", "three-pcx", "--out", str(tmp_path / "x"))
+    assert proc.returncode == 2 and "unknown technique 'three-pcx'" in proc.stderr and not (tmp_path / "x").exists()

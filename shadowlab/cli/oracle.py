@@ -12,6 +12,7 @@ import warnings
 from pathlib import Path
 
 from ..vocab.params import ShadowlabWarning
+from ..core.engine_filter import EngineFilter
 from ..core.files import verify_set
 from ..core.scene import load_scene
 from ..measure.oracle import (DEFAULT_MAX_FRACTION, DEFAULT_REFERENCE_SAMPLES, DEFAULT_TOLERANCE, KINDS,
@@ -24,10 +25,13 @@ from .common import (SCENE_HELP, add_out, add_scene, add_set, add_technique, add
 
 def cmd_export(args) -> int:
     apply_threads(args)
-    overrides = technique_overrides(args)
+    technique = resolve_technique(args)
+    overrides = technique_overrides(args, technique)
     check_out(args, (GLB_NAME, OBJ_NAME, CAMERAS_NAME))
     scene = load_scene(args.scene)
-    written = export_scene(scene, args.out, technique=args.technique, overrides=overrides)
+    engine = technique if isinstance(technique, EngineFilter) else None
+    written = export_scene(scene, args.out, technique=None if engine else args.technique, overrides=overrides,
+                           engine_filter=engine)
     say(f"exported {len(scene.triangles())} triangles, camera {scene.camera.width}x{scene.camera.height}, "
         f"{scene.light.type} light {scene.light.resolution}^2 -> " + ", ".join(str(p) for p in written))
     return 0

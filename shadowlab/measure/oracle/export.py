@@ -192,16 +192,19 @@ def export_description(scene, technique: str | None = None, overrides: dict | No
     return doc
 
 
-def export_scene(scene, out_dir, technique: str | None = None, overrides: dict | None = None) -> list:
+def export_scene(scene, out_dir, technique: str | None = None, overrides: dict | None = None,
+                 engine_filter=None) -> list:
     """Write scene.glb, scene.obj and cameras.json into ``out_dir`` as one set
-    (shadowlab.core.files; everything is computed first); returns the paths."""
+    (shadowlab.core.files; everything is computed first); returns the paths. With an
+    ``engine_filter`` (EngineFilter), cameras.json also describes it (key ``engine_filter``)."""
     scene.require_triangles("export")
     if technique is not None:
         check_params(technique, dict(overrides or {}))
     elif overrides:
         raise ParameterError("--set needs --technique (which technique the parameters are for)")
     files = {GLB_NAME: glb_bytes(scene), OBJ_NAME: obj_text(scene).encode(),
-             CAMERAS_NAME: json_bytes(export_description(scene, technique, overrides))}
+             CAMERAS_NAME: json_bytes(dict(export_description(scene, technique, overrides),
+                                           **({"engine_filter": engine_filter.describe()} if engine_filter else {})))}
     with OutputSet(out_dir, "export", names=tuple(files)) as out:
         for name, data in files.items():
             out.write_bytes(name, data)
