@@ -19,6 +19,7 @@ from .core.cascaded import CascadedShadowMap, CascadeMatrices, cascade_matrices,
 from .core.cascades import Cascades
 from .core.raster import rasterize
 from .core.scene import Camera, Light, Mesh, Scene, build_mesh, load_scene, scene_from_dict
+from .core.engine_filter import EngineFilter, engine_filter, load_preset, load_technique_file, preset_names
 from .core.shading import shade
 from .core.techniques import visibility
 from .measure.reference import reference_visibility
@@ -33,4 +34,5 @@ __all__ = ["Camera", "Light", "Mesh", "Scene", "GBuffer", "ShadowMap", "load_sce
            "reference_visibility", "warmup", "technique_names", "TECHNIQUE_PARAMS", "ShadowlabError", "SceneError",
            "MeshError", "ParameterError", "ResourceError", "OutputError", "ShadowlabWarning", "__version__",
            "sweep", "tune", "check", "Cascades", "CascadedShadowMap", "CascadeMatrices", "cascade_matrices",
-           "render_light", "select_cascades"]
+           "render_light", "select_cascades", "EngineFilter", "engine_filter", "load_preset", "load_technique_file",
+           "preset_names"]

@@ -210,8 +210,9 @@ class CascadedShadowMap:
         return tuple(names)
 
 
-def render_cascaded_shadow_map(scene: Scene) -> CascadedShadowMap:
-    """Rasterize every cascade of the scene's directional light (see :func:`cascade_lights`)."""
+def render_cascaded_shadow_map(scene: Scene, faces: str = "both") -> CascadedShadowMap:
+    """Rasterize every cascade of the scene's directional light (see :func:`cascade_lights`);
+    ``faces`` as in :func:`render_shadow_map` (an engine's culled light pass)."""
     if not isinstance(scene, Scene):
         raise ParameterError(f"render_cascaded_shadow_map expects a Scene, got {type(scene).__name__}")
     if scene.light.cascades is None:
@@ -224,17 +225,17 @@ def render_cascaded_shadow_map(scene: Scene) -> CascadedShadowMap:
     for lt in lights:
         view = copy.copy(scene)
         view.light = lt
-        maps.append(render_shadow_map(view))
+        maps.append(render_shadow_map(view, faces=faces))
     return CascadedShadowMap(maps=tuple(maps), split_distances=splits, select=light.cascades.select,
                              blend=float(light.cascades.blend), scene_digest=digest)
 
 
-def render_light(scene: Scene):
+def render_light(scene: Scene, faces: str = "both"):
     """The light pass of ``scene``: a :class:`CascadedShadowMap` when the light has cascades,
-    else :func:`render_shadow_map`'s ShadowMap."""
+    else :func:`render_shadow_map`'s ShadowMap; ``faces``: which faces the pass draws (CASTER_FACES)."""
     if isinstance(scene, Scene) and scene.light.cascades is not None:
-        return render_cascaded_shadow_map(scene)
-    return render_shadow_map(scene)
+        return render_cascaded_shadow_map(scene, faces=faces)
+    return render_shadow_map(scene, faces=faces)
 
 
 class CascadeSelection(NamedTuple):

@@ -18,6 +18,7 @@ from ...vocab.constants import HARD_TECHNIQUES, LIGHT_TYPE_CODES, POINT, __versi
 from ...vocab.errors import ParameterError, closest
 from ...core.buffers import render_gbuffer
 from ...core.cascaded import CascadedShadowMap, cascade_lights, render_cascaded_shadow_map, render_light
+from ...core.engine_filter import as_engine_filter
 from ..reference import reference_visibility
 from .causes import likely_causes
 from .conventions import DepthFrame, has_channels, parse_convention, plausible_conventions, select_channel, to_shadowlab
@@ -171,11 +172,13 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
     """
     if kind not in KINDS:
         raise ParameterError(f"unknown --kind '{kind}'{closest(kind, KINDS)}; choose one of {', '.join(KINDS)}")
+    engine = as_engine_filter(technique)  # an engine filter (preset, file) has no parameters
+    technique = engine if engine is not None else technique
     if scene.light.cascades is not None and kind == "shadow_map":
         return _check_cascades(scene, theirs_path, technique, kind, conventions, auto, array, overrides, tolerance,
                                max_fraction, reference_samples, out_dir, loaded, buffers)
     judged = "visibility" if kind == "shaded" else kind
-    params = scene.technique_params(technique, overrides)
+    params = {} if engine is not None else scene.technique_params(technique, overrides)
     tol = DEFAULT_TOLERANCE[kind] if tolerance is None else float(tolerance)
     if not (math.isfinite(tol) and tol >= 0):
         raise ParameterError(f"--tolerance must be a finite number >= 0, got {tolerance!r}")
@@ -200,7 +203,8 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
                                                          loaded_unshadowed, encoding, mask)
     tol = max(tol, 0.5 * loaded.quantum) if kind != "shaded" else tol
 
-    sm, gb = buffers if buffers is not None else (render_light(scene), render_gbuffer(scene))
+    sm, gb = buffers if buffers is not None else (
+        render_light(scene, faces=engine.caster_faces if engine is not None else "both"), render_gbuffer(scene))
     light_info = None
     if their_light is not None:
         if isinstance(sm, CascadedShadowMap):
@@ -290,8 +294,9 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
         "format": CHECK_FORMAT, "version": EXPORT_VERSION, "shadowlab_version": __version__,
         "verdict": "agree" if agree else "differ", "exit_status": 0 if agree else 1,
         "scene": {"source": scene.source, "digest": scene.digest},
-        "kind": judged, "technique": technique if judged == "visibility" else None,
-        "params": params if judged == "visibility" else None,
+        "kind": judged,
+        "technique": (technique if engine is None else engine.name) if judged == "visibility" else None,
+        "params": (params if engine is None else {"engine_filter": engine.describe()}) if judged == "visibility" else None,
         "theirs": {"path": loaded.path, "encoding": loaded.encoding, "array": loaded.array,
                    "shape": list(loaded.data.shape), "quantum": loaded.quantum, "kind": kind,
                    "mask": None if mask is None or isinstance(mask, np.ndarray) else str(mask)},
@@ -379,7 +384,8 @@ def _reference_quality(scene, gb, kind, technique, theirs, ours, tol, samples, d
         return {"skipped": "the camera sees no surface they define: there is no shadow to compare with the reference"}
     if not np.isfinite(theirs[mask]).any():
         return {"skipped": "their buffer has no finite value on a surface the camera sees"}
-    n = 1 if technique in HARD_TECHNIQUES else int(samples)
+    hard = technique.hard if hasattr(technique, "hard") else technique in HARD_TECHNIQUES
+    n = 1 if hard else int(samples)
     ref = reference_visibility(scene, gb, samples=n).astype(np.float64)
     out = {"samples": n, "kind": "hard" if n == 1 else "soft"}
     for name, buf in (("theirs", theirs), ("ours", ours)):

@@ -16,6 +16,7 @@ from ...vocab.patterns import PIXEL_HASH_GLSL, grid_taps, pixel_hash_vectors, po
 from ...core.cascaded import cascade_matrices
 from ...core.files import OutputSet, json_bytes
 from ...core.scene import describe_camera, describe_light
+from .poses import add_camera_and_light, camera_poses, light_poses
 
 EXPORT_FORMAT = "shadowlab-oracle-export"
 # Version of the oracle's documents (cameras.json and check.json).
@@ -37,12 +38,13 @@ def soup_mesh(scene):
 
 
 def glb_bytes(scene) -> bytes:
-    """glTF 2.0 binary of the soup (float32 positions and normals, one mesh, one node)."""
+    """glTF 2.0 binary of the soup (float32 positions and normals, one mesh node) with the camera
+    (a glTF camera node) and the light (a KHR_lights_punctual node), see :mod:`.poses`."""
     import trimesh
 
     soup = trimesh.Scene()
     soup.add_geometry(soup_mesh(scene), geom_name="shadowlab_soup", node_name="shadowlab_soup")
-    return soup.export(file_type="glb")
+    return add_camera_and_light(soup.export(file_type="glb"), scene.camera, scene.light)
 
 
 def obj_text(scene) -> str:
@@ -158,7 +160,7 @@ def export_description(scene, technique: str | None = None, overrides: dict | No
         clip_from_view=_matrix(light_proj),
         clip_from_world=([_matrix(light_proj @ v) for v in views] if point
                          else _matrix(light_proj @ views[0])),
-        viewport=[0, 0, light.resolution, light.resolution])
+        viewport=[0, 0, light.resolution, light.resolution], poses=light_poses(light))
     if light.cascades is not None:
         light_out["cascades"] = cascades_description(light, cam)
     if point:
@@ -167,7 +169,8 @@ def export_description(scene, technique: str | None = None, overrides: dict | No
                                   "+X -X +Y -Y +Z -Z), ties to the lower face index")
     camera_out = dict(describe_camera(cam))
     camera_out.update(view_from_world=_matrix(cam.view_from_world), clip_from_view=_matrix(cam.clip_from_view),
-                      clip_from_world=_matrix(cam.clip_from_world), viewport=[0, 0, cam.width, cam.height])
+                      clip_from_world=_matrix(cam.clip_from_world), viewport=[0, 0, cam.width, cam.height],
+                      poses=camera_poses(cam))
     doc = {
         "format": EXPORT_FORMAT, "version": EXPORT_VERSION, "shadowlab_version": __version__,
         "conventions": {
@@ -189,7 +192,8 @@ def export_description(scene, technique: str | None = None, overrides: dict | No
         "files": {
             "glb": {"name": GLB_NAME, "precision": "float32 (glTF 2.0 accessors are float32)",
                     "layout": "one mesh 'shadowlab_soup', 3 vertices per triangle (not welded), triangles "
-                              "in shadowlab's order; NORMAL = shading normals"},
+                              "in shadowlab's order; NORMAL = shading normals; nodes 'shadowlab_camera' (glTF "
+                              "camera) and 'shadowlab_light' (KHR_lights_punctual)"},
             "obj": {"name": OBJ_NAME, "precision": f"{OBJ_DIGITS} significant digits: float64 exact",
                     "layout": "vertex 3t+k is corner k of triangle t; one 'o' group per mesh"},
         },
@@ -204,16 +208,19 @@ def export_description(scene, technique: str | None = None, overrides: dict | No
     return doc
 
 
-def export_scene(scene, out_dir, technique: str | None = None, overrides: dict | None = None) -> list:
+def export_scene(scene, out_dir, technique: str | None = None, overrides: dict | None = None,
+                 engine_filter=None) -> list:
     """Write scene.glb, scene.obj and cameras.json into ``out_dir`` as one set
-    (shadowlab.core.files; everything is computed first); returns the paths."""
+    (shadowlab.core.files; everything is computed first); returns the paths. With an
+    ``engine_filter`` (EngineFilter), cameras.json also describes it (key ``engine_filter``)."""
     scene.require_triangles("export")
     if technique is not None:
         check_params(technique, dict(overrides or {}))
     elif overrides:
         raise ParameterError("--set needs --technique (which technique the parameters are for)")
     files = {GLB_NAME: glb_bytes(scene), OBJ_NAME: obj_text(scene).encode(),
-             CAMERAS_NAME: json_bytes(export_description(scene, technique, overrides))}
+             CAMERAS_NAME: json_bytes(dict(export_description(scene, technique, overrides),
+                                           **({"engine_filter": engine_filter.describe()} if engine_filter else {})))}
     with OutputSet(out_dir, "export", names=tuple(files)) as out:
         for name, data in files.items():
             out.write_bytes(name, data)
