@@ -66,17 +66,19 @@ def meta_for(scene: Scene, info: dict) -> dict:
     }
 
 
-def write_render(out_dir, scene: Scene, sm, gb, vis, image, info, pictures: bool = False) -> list:
+def write_render(out_dir, scene: Scene, sm, gb, vis, image, info, pictures: bool = False,
+                 compress: bool = False) -> list:
     """Write the documented outputs of one render into ``out_dir`` as one set (the previous
-    render's files there are replaced whole, see shadowlab.core.files); returns the paths."""
+    render's files there are replaced whole, see shadowlab.core.files); returns the paths.
+    ``compress``: deflate the two .npz archives (smaller, slower to write; default stored)."""
     squeeze = (lambda a: a[0]) if sm.faces == 1 else (lambda a: a)
     with OutputSet(out_dir, "render", names=RENDER_FILES + (PICTURE_FILES if pictures else ())) as put:
         put.save_npy("visibility.npy", vis.astype(np.float32))
-        put.save_npz("gbuffer.npz", position=gb.position, normal=gb.normal, geometric_normal=gb.geometric_normal,
+        put.save_npz("gbuffer.npz", compress=compress, position=gb.position, normal=gb.normal, geometric_normal=gb.geometric_normal,
                      albedo=gb.albedo, depth=gb.depth, linear_depth=gb.linear_depth, mask=gb.mask,
                      triangle_id=gb.triangle_id, mesh_id=gb.mesh_id, view_from_world=gb.view_from_world,
                      clip_from_view=gb.clip_from_view)
-        put.save_npz("shadow_map.npz", depth=squeeze(sm.depth), second_depth=squeeze(sm.second_depth),
+        put.save_npz("shadow_map.npz", compress=compress, depth=squeeze(sm.depth), second_depth=squeeze(sm.second_depth),
                      linear_depth=squeeze(sm.linear_depth), triangle_id=squeeze(sm.triangle_id),
                      light_view=squeeze(sm.light_view), light_proj=sm.light_proj)
         put.save_png("image.png", to_srgb8(image))

@@ -1,6 +1,6 @@
 """``shadowlab render``, ``shadowlab demo`` and ``shadowlab warmup``.
 
-``render SCENE --out DIR [-t TECHNIQUE] [--set [TECHNIQUE.]KEY=VALUE ...] [--pictures]``
+``render SCENE --out DIR [-t TECHNIQUE] [--set [TECHNIQUE.]KEY=VALUE ...] [--pictures] [--compress]``
 writes the files of shadowlab.pipeline (docs/outputs.md); ``demo`` does the same for the
 built-in scene, pictures included; ``warmup`` compiles every kernel.
 """
@@ -20,7 +20,7 @@ def _render(args, make_scene, pictures: bool) -> int:
     check_out(args, RENDER_FILES + (PICTURE_FILES if pictures else ()))
     scene = make_scene()
     sm, gb, vis, image, info = render(scene, args.technique, overrides)
-    write_render(args.out, scene, sm, gb, vis, image, info, pictures=pictures)
+    write_render(args.out, scene, sm, gb, vis, image, info, pictures=pictures, compress=args.compress)
     t = info["timings"]
     say(f"{info['technique']}: light pass {t['light_pass_s'] * 1e3:.1f} ms, camera pass "
           f"{t['camera_pass_s'] * 1e3:.1f} ms, visibility {t['visibility_s'] * 1e3:.1f} ms -> {args.out}")
@@ -46,18 +46,25 @@ def _technique_flags(p) -> None:
     add_threads(p)
 
 
+def _compress_flag(p) -> None:
+    p.add_argument("--compress", action="store_true",
+                   help="deflate gbuffer.npz and shadow_map.npz (smaller files, slower to write; default: stored)")
+
+
 def register(subparsers) -> None:
     """Add the ``render``, ``demo`` and ``warmup`` subcommands."""
     p = subparsers.add_parser("render", help="render a scene with one technique and write its buffers")
     add_scene(p)
     _technique_flags(p)
     add_out(p)
+    _compress_flag(p)
     p.add_argument("--pictures", action="store_true", help="also write PNGs of the shadow map and G-buffer")
     p.set_defaults(func=cmd_render)
 
     p = subparsers.add_parser("demo", help="render the built-in scene into ./shadowlab-demo/")
     _technique_flags(p)
     add_out(p, default="shadowlab-demo", help="output folder (default: shadowlab-demo)")
+    _compress_flag(p)
     p.set_defaults(func=cmd_demo)
 
     p = subparsers.add_parser("warmup", help="compile every kernel now (or load them from Numba's cache)")

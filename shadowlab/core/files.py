@@ -132,16 +132,25 @@ def npy_bytes(array) -> bytes:
     return buf.getvalue()
 
 
-def npz_bytes(**arrays) -> bytes:
+def npz_bytes(*, compress: bool = False, **arrays) -> bytes:
+    """An ``.npz`` archive of ``arrays``: stored (uncompressed, fast) unless ``compress``
+    (zlib deflate: smaller, ~10x slower to write; docs/outputs.md)."""
     buf = io.BytesIO()
-    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in arrays.items()})
+    save = np.savez_compressed if compress else np.savez
+    save(buf, **{k: np.asarray(v) for k, v in arrays.items()})
     return buf.getvalue()
 
 
-def png_bytes(image_uint8) -> bytes:
-    import imageio.v3 as iio
+#: zlib level of PNG files: 1 (fastest) writes a picture several times faster than the
+#: default 6 for a file ~10-30 % larger; the pixels are the same (PNG is lossless).
+PNG_COMPRESS_LEVEL = 1
 
-    return iio.imwrite("<bytes>", np.asarray(image_uint8), extension=".png")
+
+def png_bytes(image_uint8) -> bytes:
+    """A PNG file of an (H, W) or (H, W, 3|4) uint8 image (zlib level PNG_COMPRESS_LEVEL)."""
+    import imageio.v3 as iio  # only when a picture is written
+
+    return iio.imwrite("<bytes>", np.asarray(image_uint8), extension=".png", compress_level=PNG_COMPRESS_LEVEL)
 
 
 def json_bytes(obj) -> bytes:
@@ -152,8 +161,8 @@ def save_npy(path, array) -> None:
     atomic_write_bytes(path, npy_bytes(array))
 
 
-def save_npz(path, **arrays) -> None:
-    atomic_write_bytes(path, npz_bytes(**arrays))
+def save_npz(path, *, compress: bool = False, **arrays) -> None:
+    atomic_write_bytes(path, npz_bytes(compress=compress, **arrays))
 
 
 def save_png(path, image_uint8) -> None:
@@ -424,8 +433,8 @@ class OutputSet:
     def save_npy(self, name, array) -> None:
         self.write_bytes(name, npy_bytes(array))
 
-    def save_npz(self, name, **arrays) -> None:
-        self.write_bytes(name, npz_bytes(**arrays))
+    def save_npz(self, name, *, compress: bool = False, **arrays) -> None:
+        self.write_bytes(name, npz_bytes(compress=compress, **arrays))
 
     def save_png(self, name, image_uint8) -> None:
         self.write_bytes(name, png_bytes(image_uint8))

@@ -6,6 +6,7 @@ result is the same element by element).
 """
 from __future__ import annotations
 
+import functools
 import numbers
 
 import numpy as np
@@ -89,23 +90,84 @@ def shade(scene, gb, vis: np.ndarray, ambient: float = AMBIENT) -> np.ndarray:
 
 
 def to_srgb8(linear: np.ndarray) -> np.ndarray:
-    """Encode linear values in [0, 1] (any shape) with the sRGB transfer curve to uint8."""
+    """Encode linear values in [0, 1] (any shape) with the sRGB transfer curve to uint8.
+
+    The result is, element by element, exactly :func:`srgb8_formula` (clip to [0, 1] in
+    float64, the sRGB curve, round to the nearest of 0..255), found without evaluating the
+    curve: the code is the number of the curve's 255 steps at or below the value
+    (:func:`srgb8_steps`), looked up in a table of SRGB_CELLS equal cells with at most one
+    step each. NaN gives what the formula gives.
+    """
     linear = np.asarray(linear)
     if linear.dtype.kind not in "fiub":
         raise ParameterError(f"to_srgb8 needs numbers, got dtype {linear.dtype}")
     out = np.empty(linear.shape, dtype=np.uint8)
     if linear.ndim < 2:
-        out[...] = _srgb8(linear)
+        out[...] = _srgb8_lookup(linear)
         return out
     for r0 in range(0, linear.shape[0], SHADE_BAND_ROWS):
-        out[r0:r0 + SHADE_BAND_ROWS] = _srgb8(linear[r0:r0 + SHADE_BAND_ROWS])
+        out[r0:r0 + SHADE_BAND_ROWS] = _srgb8_lookup(linear[r0:r0 + SHADE_BAND_ROWS])
     return out
 
 
-def _srgb8(linear):
+def srgb8_formula(linear) -> np.ndarray:
+    """The sRGB encoding by its formula (IEC 61966-2-1), float64, to uint8: the definition
+    :func:`to_srgb8` reproduces."""
     x = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)
     srgb = np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)
     return np.round(srgb * 255.0).astype(np.uint8)
+
+
+#: Cells of the sRGB lookup table over [0, 1] (a power of two, so a value's cell
+#: floor(x * SRGB_CELLS) is exact); narrower than the closest two steps of the curve
+#: (1 / (255 * 12.92), at the dark end), so a cell holds at most one step.
+SRGB_CELLS = 4096
+
+
+@functools.lru_cache(maxsize=1)
+def srgb8_steps() -> np.ndarray:
+    """(255,) float64: step k-1 is the smallest float64 x in [0, 1] whose
+    :func:`srgb8_formula` code is >= k (a bisection over the bit patterns of the positive
+    doubles, which are ordered like the doubles; the formula is monotone)."""
+    lo = np.zeros(255, dtype=np.int64)  # code(lo) < k
+    hi = np.full(255, np.float64(1.0).view(np.int64))  # code(hi) >= k
+    k = np.arange(1, 256)
+    while np.any(hi - lo > 1):
+        mid = lo + (hi - lo) // 2
+        above = srgb8_formula(mid.view(np.float64)) >= k
+        hi = np.where(above, mid, hi)
+        lo = np.where(above, lo, mid)
+    return hi.view(np.float64)
+
+
+@functools.lru_cache(maxsize=1)
+def _srgb8_table():
+    """Per cell (SRGB_CELLS + 1, the last for x = 1): the code at the cell's start and the
+    step inside it (+inf if none)."""
+    steps = srgb8_steps()
+    cells = np.floor(steps * SRGB_CELLS).astype(np.int64)
+    if np.any(np.diff(cells) == 0):
+        raise AssertionError("two sRGB steps share a lookup cell: SRGB_CELLS is too small")
+    base = np.searchsorted(cells, np.arange(SRGB_CELLS + 1), side="left").astype(np.uint8)
+    step = np.full(SRGB_CELLS + 1, np.inf)
+    step[cells] = steps
+    return base, step
+
+
+def _srgb8_lookup(linear) -> np.ndarray:
+    """:func:`srgb8_formula` of one band by the lookup table."""
+    base, step = _srgb8_table()
+    x = np.clip(np.asarray(linear, dtype=np.float64), 0.0, 1.0)  # exact for every dtype to_srgb8 accepts
+    nan = np.isnan(x)
+    has_nan = nan.any()
+    if has_nan:
+        x[nan] = 0.0
+    cell = (x * SRGB_CELLS).astype(np.intp)  # exact: a power of two times a value in [0, 1]
+    code = base[cell]
+    code += x >= step[cell]
+    if has_nan:
+        code[nan] = srgb8_formula(np.full(1, np.nan))[0]
+    return code
 
 
 def depth_to_gray8(depth: np.ndarray, empty=1.0) -> np.ndarray:
