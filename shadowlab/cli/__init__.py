@@ -11,7 +11,9 @@ runs and printed after it as one line each (``shadowlab: warning: ...``) -- not 
 it fails, so an error stays one line. Whatever reaches the terminal has its control
 characters escaped (ESC -> ``\\x1b``). SIGINT, SIGTERM and SIGHUP stop a command by an
 exception (shadowlab.core.guards.signals_as_exceptions), so an output set being written is
-removed: exit status 128 + the signal's number (130 for SIGINT), one line.
+removed: exit status 128 + the signal's number (130 for SIGINT), one line. The first time a
+command compiles a Numba kernel (an empty or outdated cache), one line on stderr says what is
+compiled and that it happens once (shadowlab.warmup.compile_notice).
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from ..vocab.constants import __version__
 from ..vocab.errors import ShadowlabError
 from ..vocab.params import ShadowlabWarning
 from ..core.guards import check_stop, signals_as_exceptions
+from ..warmup import compile_notice
 from .common import Parser, one_line
 from . import bench, measure, oracle, render, sweep
 
@@ -53,7 +56,7 @@ def main(argv=None) -> int:
         return EXIT_BAD_INPUT
     with warnings.catch_warnings(record=True) as caught:
         try:
-            with signals_as_exceptions():
+            with signals_as_exceptions(), compile_notice():
                 status = args.func(args)
                 check_stop()  # a signal whose exception a library swallowed
         except ShadowlabError as exc:

@@ -2,7 +2,9 @@
 
 ``render SCENE --out DIR [-t TECHNIQUE] [--set [TECHNIQUE.]KEY=VALUE ...] [--pictures] [--compress]``
 writes the files of shadowlab.pipeline (docs/outputs.md); ``demo`` does the same for the
-built-in scene, pictures included; ``warmup`` compiles every kernel.
+built-in scene, pictures included; ``warmup`` compiles every kernel (a progress bar on
+stderr). The one-line notice of a first compile is shadowlab.warmup.compile_notice, which
+the command line keeps open around every command (shadowlab.cli.main).
 """
 from __future__ import annotations
 
@@ -36,7 +38,7 @@ def cmd_demo(args) -> int:
 
 
 def cmd_warmup(args) -> int:
-    print(f"kernels ready in {warmup():.1f} s")
+    print(f"kernels ready in {warmup(progress=True):.1f} s")
     return 0
 
 

@@ -20,7 +20,7 @@ import dataclasses
 import numbers
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ...vocab.constants import LIGHT_FACES, MAX_COORDINATE
 from ...vocab.errors import ParameterError, show
@@ -41,12 +41,14 @@ def _describe(a) -> str:
     return f"{a.dtype} {a.shape}" if isinstance(a, np.ndarray) else type(a).__name__
 
 
-@njit(cache=True, parallel=True)
+# The two scans below run once per buffer (``_mark_checked``) and are memory bound: serial,
+# they compile in a fifth of the time a parallel kernel takes (a cold start's first render).
+@njit(cache=True)
 def _bad_columns(position, normal, mask, limit, out):
     """Per row, the first covered column whose position or normal is not finite or beyond
-    ``limit`` (-1 if none), into ``out`` (H,): one pass, rows in parallel."""
+    ``limit`` (-1 if none), into ``out`` (H,): one pass."""
     height, width = mask.shape
-    for row in prange(height):
+    for row in range(height):
         out[row] = -1
         for col in range(width):
             if mask[row, col]:
@@ -59,12 +61,12 @@ def _bad_columns(position, normal, mask, limit, out):
                     break
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _bad_map_rows(depth, second, linear, out):
     """Per (face, row) of the maps: True where a depth is outside [0, 1] or a linear depth
     negative (NaN included)."""
     faces, n, _ = depth.shape
-    for fr in prange(faces * n):
+    for fr in range(faces * n):
         f, r = fr // n, fr % n
         bad = False
         for c in range(n):
