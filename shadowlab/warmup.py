@@ -71,6 +71,7 @@ class _FirstCompile(numba_event.Listener):
         self.file = file
         self.package = package
         self.compiled = []  # modules whose kernels compiled, in order (top-level compiles only)
+        self.printed = False
         self._depth = 0
 
     def on_start(self, event):
@@ -79,8 +80,9 @@ class _FirstCompile(numba_event.Listener):
         module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
         if self._depth != 1 or not (module == self.package or module.startswith(self.package + ".")):
             return
-        if not self.compiled and self.file is not None:
+        if not self.printed and self.file is not None:
             print(notice_line(module), file=self.file, flush=True)
+            self.printed = True
         self.compiled.append(module)
 
     def on_end(self, event):

@@ -22,8 +22,8 @@ seconds, medians):
   buffers (coverage and depth) and visibility (hard, PCF) must agree; otherwise the
   scene is refused (:class:`BenchmarkRefused`) and nothing is timed.
 * Throughput (triangles/s, pixels/s), ns per pixel per technique, reference ray-tracing
-  rays/s, first render in a fresh process with a cold (empty ``NUMBA_CACHE_DIR``) and a
-  warm cache, peak memory (``ru_maxrss`` of dedicated subprocesses: tracemalloc does
+  rays/s, start-up (``shadowlab demo`` in fresh processes with a cold -- empty
+  ``NUMBA_CACHE_DIR`` -- and a warm cache, first pcss and vsm; :mod:`.startup`), peak memory (``ru_maxrss`` of dedicated subprocesses: tracemalloc does
   not see Numba or GL allocations) and scaling sweeps (triangle count, resolution).
 
 Output: ``results.json``, ``results.md`` and ``scaling.png`` in the chosen folder (written
@@ -48,7 +48,8 @@ from ..gl import require_moderngl
 from .report import RESULTS_JSON, machine_info, write_outputs
 from .scenes import MODELS_ENV, SCENE_NAMES, MissingModel, build_scene, check_models, resolve_models_dir
 from .timing import QUICK_REPEATS, REPEATS, TECHNIQUE_CASES, WARMUP_ROUNDS, BenchmarkRefused
-from .workers import first_call, run_subprocess, worker_main
+from .startup import QUICK_STARTUP_REPEATS, STARTUP_REPEATS, startup_rows
+from .workers import run_subprocess, worker_main
 
 __all__ = ["add_arguments", "run_from_args", "main", "run", "write_report", "THREAD_COUNTS",
            # the names a caller of the harness needs most, from the modules that define them
@@ -59,14 +60,17 @@ THREAD_COUNTS = (1, 2)
 
 def run(out_dir, quick: bool = False, scenes=SCENE_NAMES, threads=THREAD_COUNTS, repeats=None,
         warmup: int = WARMUP_ROUNDS, sweep: bool = True, first: bool = True, memory: bool = True,
-        reference: bool = True, models=None, log=print) -> dict:
+        reference: bool = True, models=None, log=print, startup_repeats=None, startup_only: bool = False) -> dict:
     """Run the whole benchmark; writes results.json, results.md (and scaling.png) into ``out_dir``.
 
     ``models``: the folder with the scenes' model files (default
-    :func:`.scenes.default_models_dir`).
+    :func:`.scenes.default_models_dir`). ``first``: the start-up runs (:mod:`.startup`,
+    ``startup_repeats`` repeats); ``startup_only``: those alone (no GL, no scenes).
     """
-
-    require_moderngl()  # one line now, not a worker's traceback later
+    if startup_only:
+        scenes, threads, memory, first = (), (), False, True
+    else:
+        require_moderngl()  # one line now, not a worker's traceback later
     models_dir = resolve_models_dir(models)
     check_models(scenes, models_dir)
     models_arg = str(models_dir) if models_dir else None
@@ -97,8 +101,9 @@ def run(out_dir, quick: bool = False, scenes=SCENE_NAMES, threads=THREAD_COUNTS,
             except ShadowlabError as exc:
                 log(f"[bench] memory of {name} skipped: {str(exc).splitlines()[0]}")
     if first:
-        log("[bench] first call (cold and warm Numba cache) ...")
-        results["first_call"] = first_call(quick)
+        log("[bench] start-up: shadowlab demo with a cold, then a warm Numba cache ...")
+        n = startup_repeats if startup_repeats is not None else (QUICK_STARTUP_REPEATS if quick else STARTUP_REPEATS)
+        results["startup"] = startup_rows(n, log=log)
     results["elapsed_s"] = time.perf_counter() - t_start
     write_outputs(out, results)
     return results
@@ -136,7 +141,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--models", metavar="DIR",
                    help=f"folder with stanford-bunny.obj (default: ${MODELS_ENV} if set, else ../shared/models "
                         "from the current directory or from the source checkout, whichever exists)")
-    for flag, what in (("sweep", "scaling sweeps"), ("first-call", "first-call timing"),
+    p.add_argument("--startup-repeats", type=int, help=f"repeats of the start-up runs (default {STARTUP_REPEATS}, "
+                   f"quick {QUICK_STARTUP_REPEATS})")
+    p.add_argument("--startup-only", action="store_true", help="only the start-up runs (cold and warm "
+                   "`shadowlab demo`, first pcss and vsm; no GL needed)")
+    for flag, what in (("sweep", "scaling sweeps"), ("first-call", "start-up runs (cold and warm demo)"),
                        ("memory", "peak-memory subprocesses"), ("reference", "reference rays/s")):
         p.add_argument(f"--no-{flag}", action="store_true", help=f"skip the {what}")
 
@@ -160,11 +169,16 @@ def run_from_args(args) -> int:
         raise ShadowlabError("--repeats must be >= 1")
     if args.warmup < 0:
         raise ShadowlabError("--warmup must be >= 0")
+    if args.startup_repeats is not None and args.startup_repeats < 1:
+        raise ShadowlabError("--startup-repeats must be >= 1")
+    if args.startup_only and args.no_first_call:
+        raise ShadowlabError("--startup-only and --no-first-call exclude each other")
     if args.models and not Path(args.models).expanduser().is_dir():
         raise ShadowlabError(f"--models {args.models}: not a folder")
     run(args.out, quick=args.quick, scenes=scenes, threads=threads, repeats=args.repeats, warmup=args.warmup,
         sweep=not args.no_sweep, first=not args.no_first_call, memory=not args.no_memory,
-        reference=not args.no_reference, models=args.models)
+        reference=not args.no_reference, models=args.models, startup_repeats=args.startup_repeats,
+        startup_only=args.startup_only)
     return 0
 
 

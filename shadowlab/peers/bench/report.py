@@ -13,6 +13,7 @@ import numpy as np
 from ...core.files import OutputSet
 from .reference import reference_markdown, reference_summary_lines
 from .scenes import scene_order
+from .startup import startup_markdown, startup_summary_lines
 from .timing import GATE_DEPTH_TOL, MEGA, TECHNIQUE_CASES, median
 
 # Targets of issue 5 (shadowlab / llvmpipe time ratio upper bounds).
@@ -92,9 +93,11 @@ def summarize(results: dict) -> dict:
     if results.get("reference"):
         summary["reference_lines"] = reference_summary_lines(results["reference"])
     fc = results.get("first_call")
-    if fc:
+    if fc:  # results.json of runs before the start-up benchmark
         summary["first_render_warm_s"] = fc["warm"]["first_render_s"]
         summary["first_render_target_met"] = fc["warm"]["first_render_s"] < FIRST_RENDER_TARGET_S
+    if results.get("startup"):
+        summary["startup"] = results["startup"]["medians"]
     return summary
 
 
@@ -148,6 +151,8 @@ def markdown(results: dict, summary: dict) -> str:
                            for label in ("cold", "warm")])
         lines += ["", f"Target: first render with a warm cache < {FIRST_RENDER_TARGET_S} s: "
                   f"{'met' if summary.get('first_render_target_met') else 'missed'}.", ""]
+    if results.get("startup"):
+        lines += startup_markdown(results["startup"], md_table)
     ref = results.get("reference")
     if ref:
         lines += reference_markdown(ref)
@@ -315,3 +320,6 @@ def print_summary(summary: dict, out_dir: Path) -> None:
               f"(target < {FIRST_RENDER_TARGET_S} s)")
     for line in summary.get("reference_lines", []):
         print(line)
+    if "startup" in summary:
+        for line in startup_summary_lines({"medians": summary["startup"]}):
+            print(line)

@@ -1,6 +1,6 @@
 """The benchmark's subprocesses: one timing worker per thread count (Mesa reads
 ``LP_NUM_THREADS`` when the driver loads), one peak-memory worker per scene, and the
-first-render processes with a cold and a warm Numba cache.
+start-up runs are in :mod:`.startup`.
 
 A worker runs as ``python -m shadowlab.peers.bench --_worker KIND SPEC.json``: it reads its
 spec, writes its JSON result to ``spec["out"]`` and exits 0; a :class:`ShadowlabError`
@@ -142,45 +142,3 @@ def run_subprocess(kind: str, spec: dict, env_extra: dict | None = None) -> dict
             raise ShadowlabError(f"benchmark {kind} subprocess failed (exit {proc.returncode}):\n"
                                  + proc.stderr[-4000:])
         return json.loads(out_path.read_text())
-
-
-# ---------------------------------------------------------------------------------------
-# First render in a fresh process
-
-_FIRST_CALL_SCRIPT = r"""
-import json, sys, time
-t0 = time.perf_counter()
-import shadowlab
-from shadowlab.demo import demo_scene
-from shadowlab.pipeline import render
-t1 = time.perf_counter()
-kw = json.loads(sys.argv[1])
-scene = demo_scene(**kw)
-t2 = time.perf_counter()
-render(scene, "hard")
-t3 = time.perf_counter()
-render(scene, "hard")
-t4 = time.perf_counter()
-print(json.dumps({"import_s": t1 - t0, "scene_s": t2 - t1, "first_render_s": t3 - t2, "second_render_s": t4 - t3}))
-"""
-
-
-def first_call(quick: bool) -> dict:
-    """First render of the demo scene in fresh processes: cold (empty NUMBA_CACHE_DIR,
-    every kernel compiled) and warm (the same cache dir, now populated)."""
-    kw = {"width": 160, "height": 90, "resolution": 256} if quick else {}
-    out = {"scene": "demo " + ("160x90, 256^2" if quick else "1280x720, 2048^2")}
-    with tempfile.TemporaryDirectory(prefix="shadowlab-numba-cache-") as cache:
-        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        for label in ("cold", "warm"):
-            t0 = time.perf_counter()
-            proc = subprocess.run([sys.executable, "-c", _FIRST_CALL_SCRIPT, json.dumps(kw)], env=env,
-                                  capture_output=True, text=True)
-            wall = time.perf_counter() - t0
-            if proc.returncode != 0:
-                raise ShadowlabError(f"first-call subprocess failed (exit {proc.returncode}):\n"
-                                     + proc.stderr[-4000:])
-            data = json.loads(proc.stdout.strip().splitlines()[-1])
-            data["process_wall_s"] = wall
-            out[label] = data
-    return out

@@ -1,0 +1,227 @@
+"""Start-up (issue 15): the first-compile notice and `shadowlab warmup` (shadowlab.warmup),
+fast writers (shadowlab.core.files: stored npz, PNG level) and the sRGB step table
+(shadowlab.core.shading), each against an independent reference: Numba's own compile
+counters, zipfile's record of each member, PIL's decoder, and the sRGB formula."""
+from __future__ import annotations
+
+import io
+import json
+import os
+import subprocess
+import sys
+import textwrap
+import zipfile
+
+import numpy as np
+import pytest
+from numba import njit
+
+from shadowlab import cli
+from shadowlab.core import files
+from shadowlab.core.shading import SRGB_CELLS, srgb8_formula, srgb8_steps, to_srgb8
+from shadowlab.demo import demo_scene_dict
+from shadowlab.warmup import compile_notice, kernel_group, no_compile_notice, notice_line, warmup, warmup_steps
+
+# ---------------------------------------------------------------------------------------
+# shadowlab.warmup: the notice
+
+
+def _fresh_kernel():
+    """A new dispatcher (never compiled, not cached) whose module is this test module."""
+    @njit(cache=False)
+    def add_one(x):
+        return x + 1
+
+    return add_one
+
+
+def test_the_first_compile_prints_one_line_and_a_compiled_kernel_prints_nothing():
+    kernel = _fresh_kernel()
+    out = io.StringIO()
+    with compile_notice(out, package=__name__) as notice:
+        assert kernel(1) == 2
+        assert kernel(2) == 3  # same signature: no compile
+        assert kernel(2.5) == 3.5  # a second compile in the same command: still one line
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 1, lines
+    assert lines[0] == notice_line(__name__)
+    assert "first use only" in lines[0] and "cache" in lines[0]
+    assert notice.compiled == [__name__, __name__]
+    assert len(kernel.overloads) == 2  # Numba's own record: two compiles happened
+    out2 = io.StringIO()
+    with compile_notice(out2, package=__name__) as again:
+        kernel(3)
+    assert out2.getvalue() == "" and again.compiled == []
+
+
+def test_kernels_of_other_packages_do_not_trigger_the_notice():
+    kernel = _fresh_kernel()
+    out = io.StringIO()
+    with compile_notice(out, package="shadowlab_no_such_package"):
+        kernel(1)
+    assert out.getvalue() == ""
+
+
+def test_no_compile_notice_silences_an_open_notice_and_restores_it():
+    out = io.StringIO()
+    with compile_notice(out, package=__name__):
+        with no_compile_notice():
+            _fresh_kernel()(1)
+        assert out.getvalue() == ""
+        _fresh_kernel()(1)  # a first compile again: the notice is back (it had not printed yet)
+    assert out.getvalue().count("\n") == 1
+
+
+@pytest.mark.parametrize("module, words", [
+    ("shadowlab.core.raster", "rasterizer"), ("shadowlab.core.techniques.pcss", "pcss"),
+    ("shadowlab.core.techniques.comparison", "hard/bias/pcf"), ("shadowlab.core.techniques", "buffer checks"),
+    ("shadowlab.core.techniques.filterable", "vsm/esm"), ("shadowlab.measure.raygen", "reference"),
+    ("shadowlab.sweep.x", "shadowlab.sweep.x")])
+def test_kernel_groups_name_what_compiles(module, words):
+    assert words in kernel_group(module)
+
+
+def test_warmup_steps_cover_every_light_and_technique():
+    from shadowlab.vocab.params import TECHNIQUE_PARAMS
+
+    names = [what for what, _ in warmup_steps()]
+    for light in ("spot", "directional", "point"):
+        for technique in TECHNIQUE_PARAMS:
+            assert f"{light}: {technique}" in names
+        assert f"{light}: light and camera passes" in names
+    assert len(names) == len(set(names))
+
+
+@pytest.mark.slow
+def test_warmup_shows_a_progress_bar_over_its_steps(capsys):
+    seconds = warmup(progress=True)
+    err = capsys.readouterr().err
+    n = len(warmup_steps())
+    assert seconds > 0
+    assert f"{n}/{n}" in err and "compiling kernels" in err
+
+
+@pytest.mark.slow
+def test_a_cold_cache_demo_says_once_that_it_compiles_and_a_warm_one_says_nothing(tmp_path):
+    """Real processes with an empty NUMBA_CACHE_DIR: one notice line, then none."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    runs = []
+    for _ in range(2):
+        proc = subprocess.run([sys.executable, "-m", "shadowlab.cli", "demo", "--out", str(tmp_path / "out")],
+                              env=env, capture_output=True, text=True, timeout=1200)
+        assert proc.returncode == 0, proc.stderr
+        runs.append([line for line in proc.stderr.splitlines() if "compiling Numba kernels" in line])
+    assert len(runs[0]) == 1 and "rasterizer" in runs[0][0]
+    assert runs[1] == []
+
+
+# ---------------------------------------------------------------------------------------
+# shadowlab.core.files: stored npz by default, --compress, PNG
+
+
+def _members(data: bytes) -> dict:
+    with zipfile.ZipFile(io.BytesIO(data)) as z:
+        return {i.filename: i.compress_type for i in z.infolist()}
+
+
+def test_npz_is_stored_by_default_and_deflated_with_compress():
+    rng = np.random.default_rng(3)
+    arrays = {"depth": rng.random((20, 30)).astype(np.float32), "mask": rng.random((20, 30)) > 0.5,
+              "id": np.arange(600, dtype=np.int32).reshape(20, 30)}
+    stored, deflated = files.npz_bytes(**arrays), files.npz_bytes(compress=True, **arrays)
+    assert set(_members(stored).values()) == {zipfile.ZIP_STORED}
+    assert set(_members(deflated).values()) == {zipfile.ZIP_DEFLATED}
+    for data in (stored, deflated):
+        with np.load(io.BytesIO(data)) as z:
+            assert set(z.files) == set(arrays)
+            for k, v in arrays.items():
+                np.testing.assert_array_equal(z[k], v)
+                assert z[k].dtype == v.dtype
+
+
+def test_png_is_written_at_the_fast_level_and_decodes_to_the_same_pixels():
+    from PIL import Image
+
+    rng = np.random.default_rng(4)
+    for image in (rng.integers(0, 256, (17, 23, 3), dtype=np.uint8), rng.integers(0, 256, (9, 5), dtype=np.uint8)):
+        data = files.png_bytes(image)
+        np.testing.assert_array_equal(np.asarray(Image.open(io.BytesIO(data))), image)
+    assert files.PNG_COMPRESS_LEVEL == 1
+
+
+def _small_scene(tmp_path):
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(demo_scene_dict(width=48, height=32, resolution=64)))
+    return path
+
+
+def test_render_writes_stored_npz_and_compress_deflates_the_same_arrays(tmp_path):
+    scene = _small_scene(tmp_path)
+    assert cli.main(["render", str(scene), "--out", str(tmp_path / "a")]) == 0
+    assert cli.main(["render", str(scene), "--out", str(tmp_path / "b"), "--compress"]) == 0
+    for name in ("gbuffer.npz", "shadow_map.npz"):
+        a, b = (tmp_path / "a" / name).read_bytes(), (tmp_path / "b" / name).read_bytes()
+        assert set(_members(a).values()) == {zipfile.ZIP_STORED}
+        assert set(_members(b).values()) == {zipfile.ZIP_DEFLATED}
+        with np.load(io.BytesIO(a)) as za, np.load(io.BytesIO(b)) as zb:
+            assert za.files == zb.files
+            for k in za.files:
+                np.testing.assert_array_equal(za[k], zb[k])
+    for name in ("image.png", "visibility.npy"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+
+
+def test_demo_accepts_compress(tmp_path):
+    from shadowlab.cli import build_parser
+
+    assert build_parser().parse_args(["demo", "--compress"]).compress is True
+    assert build_parser().parse_args(["demo"]).compress is False
+
+
+# ---------------------------------------------------------------------------------------
+# shadowlab.core.shading: the sRGB step table is the formula, code for code
+
+
+def test_steps_are_the_formulas_transitions():
+    steps = srgb8_steps()
+    assert steps.shape == (255,) and np.all(np.diff(steps) > 0) and 0.0 < steps[0] and steps[-1] < 1.0
+    k = np.arange(1, 256)
+    np.testing.assert_array_equal(srgb8_formula(steps), k)
+    np.testing.assert_array_equal(srgb8_formula(np.nextafter(steps, -np.inf)), k - 1)
+    # Each step sits where the closed form crosses code k - 0.5.
+    closed = np.where(steps <= 0.0031308, 12.92 * steps, 1.055 * steps ** (1 / 2.4) - 0.055) * 255
+    assert np.all(np.abs(closed - (k - 0.5)) < 1e-9)
+    # A table cell holds at most one step.
+    assert np.all(np.diff(np.floor(steps * SRGB_CELLS)) >= 1)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_to_srgb8_equals_the_formula_around_every_step(dtype):
+    steps = srgb8_steps().astype(dtype)
+    ints = np.int32 if dtype == np.float32 else np.int64
+    window = (steps.view(ints)[:, None] + np.arange(-200, 201, dtype=ints)[None, :]).ravel().view(dtype)
+    np.testing.assert_array_equal(to_srgb8(window), srgb8_formula(window))
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64, np.float16, np.int64, np.uint8, np.bool_])
+def test_to_srgb8_equals_the_formula_on_images(dtype):
+    rng = np.random.default_rng(5)
+    x = rng.random((150, 70, 3)) * 1.4 - 0.2  # some outside [0, 1]: clipped
+    if np.dtype(dtype).kind in "iub":
+        x = rng.integers(-3, 4, (150, 70, 3)) if dtype == np.int64 else rng.integers(0, 2, (150, 70, 3))
+    x = x.astype(dtype)
+    np.testing.assert_array_equal(to_srgb8(x), srgb8_formula(x))
+
+
+def test_to_srgb8_special_values_match_the_formula():
+    x = np.array([0.0, -0.0, 1.0, np.inf, -np.inf, 5e-324, np.nextafter(1.0, 0.0), 0.0031308, np.nan])
+    with np.errstate(invalid="ignore"):
+        np.testing.assert_array_equal(to_srgb8(x), srgb8_formula(x))
+    assert to_srgb8(np.float32(0.5)).shape == ()
+
+
+def test_to_srgb8_on_a_dense_sweep_of_float32_matches_the_formula():
+    # Every 97th float32 in [0, 1] (the full 1.07e9 were checked once: no mismatch).
+    one = int(np.float32(1.0).view(np.int32))
+    x = np.arange(0, one + 1, 97, dtype=np.int32).view(np.float32)
+    np.testing.assert_array_equal(to_srgb8(x), srgb8_formula(x))
