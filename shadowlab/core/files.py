@@ -88,15 +88,21 @@ def prepare_out_dir(path) -> Path:
 # One file
 
 
-def _write_file(path: Path, data: bytes) -> None:
+def _write_file(path: Path, data) -> None:
     """Temporary file in the same folder, fsync, rename; raises OSError (no temporary left).
-    The temporary is flocked until renamed, so a clean-up never takes a live one for stale."""
+    The temporary is flocked until renamed, so a clean-up never takes a live one for stale.
+    ``data``: bytes, or a function that writes the file into the binary file object it is
+    given (large archives go to the file directly, without a copy in memory)."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         flock(fd, exclusive=True, wait=False)
-        view = memoryview(data)
-        while view:
-            view = view[os.write(fd, view):]
+        if callable(data):
+            with os.fdopen(fd, "wb", closefd=False) as f:
+                data(f)
+        else:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(fd, view):]
         os.fsync(fd)
         os.fchmod(fd, 0o666 & ~_umask())  # mkstemp creates 0600; give the file the usual mode
         os.replace(tmp, path)
@@ -110,9 +116,10 @@ def _write_file(path: Path, data: bytes) -> None:
         os.close(fd)
 
 
-def atomic_write_bytes(path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder and an atomic rename;
-    OutputError (path and reason) if the system refuses."""
+def atomic_write_bytes(path, data) -> None:
+    """Write ``data`` (bytes, or a function writing into a binary file object) to ``path`` via
+    a temporary file in the same folder and an atomic rename; OutputError (path and reason)
+    if the system refuses."""
     path = Path(path)
     try:
         _write_file(path, data)
@@ -132,12 +139,19 @@ def npy_bytes(array) -> bytes:
     return buf.getvalue()
 
 
-def npz_bytes(*, compress: bool = False, **arrays) -> bytes:
-    """An ``.npz`` archive of ``arrays``: stored (uncompressed, fast) unless ``compress``
-    (zlib deflate: smaller, ~10x slower to write; docs/outputs.md)."""
-    buf = io.BytesIO()
+def npz_writer(*, compress: bool = False, **arrays):
+    """A function writing an ``.npz`` archive of ``arrays`` into a binary file object:
+    members stored (uncompressed, fast) unless ``compress`` (zlib deflate: smaller, ~10x
+    slower to write; docs/outputs.md)."""
     save = np.savez_compressed if compress else np.savez
-    save(buf, **{k: np.asarray(v) for k, v in arrays.items()})
+    arrays = {k: np.asarray(v) for k, v in arrays.items()}
+    return lambda f: save(f, **arrays)
+
+
+def npz_bytes(*, compress: bool = False, **arrays) -> bytes:
+    """The bytes of an ``.npz`` archive of ``arrays`` (see :func:`npz_writer`)."""
+    buf = io.BytesIO()
+    npz_writer(compress=compress, **arrays)(buf)
     return buf.getvalue()
 
 
@@ -162,7 +176,7 @@ def save_npy(path, array) -> None:
 
 
 def save_npz(path, *, compress: bool = False, **arrays) -> None:
-    atomic_write_bytes(path, npz_bytes(compress=compress, **arrays))
+    atomic_write_bytes(path, npz_writer(compress=compress, **arrays))
 
 
 def save_png(path, image_uint8) -> None:
@@ -422,7 +436,8 @@ class OutputSet:
             self.names.append(name)
         return self.staging / name
 
-    def write_bytes(self, name: str, data: bytes) -> None:
+    def write_bytes(self, name: str, data) -> None:
+        """Write the set's file ``name``: ``data`` bytes, or a function writing into a binary file."""
         path = self.path(name)
         try:
             _write_file(path, data)
@@ -434,7 +449,7 @@ class OutputSet:
         self.write_bytes(name, npy_bytes(array))
 
     def save_npz(self, name, *, compress: bool = False, **arrays) -> None:
-        self.write_bytes(name, npz_bytes(compress=compress, **arrays))
+        self.write_bytes(name, npz_writer(compress=compress, **arrays))
 
     def save_png(self, name, image_uint8) -> None:
         self.write_bytes(name, png_bytes(image_uint8))
