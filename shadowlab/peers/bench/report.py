@@ -129,9 +129,10 @@ def markdown(results: dict, summary: dict) -> str:
     lines = ["# shadowlab vs Mesa llvmpipe", "",
              f"Measured {results['date']} on {m['cpu']} ({m['cores']} cores), {m['platform']}; "
              f"GL: {results.get('renderer', '?')}; Python {m['python']}, NumPy {m['numpy']}, Numba {m['numba']}.",
-             f"Medians of {results['repeats']} interleaved rounds (A B A B) after {results['warmup']} warm-up "
-             f"round(s); times in ms; ratio = shadowlab / llvmpipe (< 1: shadowlab faster). The machine was shared "
-             f"with other jobs, so times are noisy.", ""]
+             (f"Medians of {results['repeats']} interleaved rounds (A B A B) after {results['warmup']} warm-up "
+              f"round(s); times in ms; ratio = shadowlab / llvmpipe (< 1: shadowlab faster). " if results["runs"]
+              else "Start-up runs only (--startup-only). ")
+             + f"The machine was shared with other jobs, so times are noisy.", ""]
     threads = [str(t) for t in results["threads"]]
     for name, s in summary["scenes"].items():
         lines += _scene_section(name, s, threads)
