@@ -32,7 +32,7 @@ import numpy as np
 
 from ..vocab.constants import MAX_SIDE
 from ..vocab.errors import ParameterError, closest
-from ..vocab.params import TECHNIQUE_PARAMS, check_seed
+from ..vocab.params import TECHNIQUE_PARAMS, check_samples, check_seed
 from ..core.scene import load_scene
 from ..core.buffers import render_gbuffer
 from ..core.files import OutputSet
@@ -128,8 +128,7 @@ def load_with_overrides(args):
 
 def _check_samples(args):
     """--samples and --seed, before any work."""
-    if args.samples < 1:
-        raise ParameterError(f"--samples must be >= 1, got {args.samples}")
+    check_samples(args.samples, "--samples")
     check_seed(args.seed, "--seed")
 
 

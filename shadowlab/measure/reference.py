@@ -78,6 +78,7 @@ import numpy as np
 
 from ..vocab.constants import LIGHT_TYPES
 from ..vocab.errors import ParameterError
+from ..vocab.params import check_samples, check_seed
 from .lightsamples import grid_shape, hash_uniforms, light_targets, make_sampling, make_surface
 from .raygen import (BYTES_PER_PIXEL, BYTES_PER_RAY, STATUS_FREE, STATUS_TRACED, allocate_rays, block_visibility,
                      covered_pixels, generate_rays)
@@ -352,12 +353,14 @@ def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: b
     gb
         G-buffer: ``position`` (H,W,3) float32 world-space surface points,
         ``geometric_normal`` (H,W,3) float32 unit normals facing the camera,
-        ``mask`` (H,W) bool coverage.
+        ``mask`` (H,W) bool coverage (a bool array, nothing converted);
+        its ``scene_digest``, if set, must be the scene's ``digest``.
     samples : int
         1 = hard reference (ray to the light centre); N > 1 = soft reference
-        with N stratified light samples per pixel.
+        with N stratified light samples per pixel; at most
+        ``vocab.constants.MAX_REFERENCE_SAMPLES``.
     seed : int
-        Jitter seed (any int); results are a pure function of it.
+        Jitter seed, an integer in [0, 2**64 - 1]; results are a pure function of it.
     progress : bool
         Show a tqdm progress bar over ray chunks.
     stats : dict, optional
@@ -382,16 +385,20 @@ def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: b
         Visible fraction of the light in [0, 1]; 1.0 where ``gb.mask`` is False.
     """
     t_start = time.perf_counter()
-    samples_i = int(samples)
-    if samples_i != samples or samples_i < 1:
-        raise ParameterError(f"samples must be an integer >= 1, got {samples!r}")
+    samples_i = check_samples(samples)
+    seed = check_seed(seed, "the reference seed")
     lp = light_params(scene.light)
+    scene_digest, gb_digest = getattr(scene, "digest", None), getattr(gb, "scene_digest", None)
+    if scene_digest is not None and gb_digest is not None and scene_digest != gb_digest:
+        raise ParameterError(f"the G-buffer was rendered from another scene than the one given to the reference "
+                             f"(scene digests {str(gb_digest)[:12]}... and {str(scene_digest)[:12]}...)")
 
     pos = np.asarray(gb.position)
     nrm = np.asarray(gb.geometric_normal)
-    mask = np.asarray(gb.mask, dtype=bool)
-    if mask.ndim != 2:
-        raise ParameterError(f"gb.mask must have shape (H, W), got {mask.shape}")
+    mask = gb.mask
+    if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.ndim != 2:
+        raise ParameterError(f"gb.mask must be an (H, W) bool array, got {getattr(mask, 'dtype', type(mask).__name__)} "
+                             f"{np.shape(mask)}")
     H, W = mask.shape
     if pos.shape != (H, W, 3) or nrm.shape != (H, W, 3):
         raise ParameterError(f"gb.position and gb.geometric_normal must have shape {(H, W, 3)}, "

@@ -69,3 +69,6 @@ MAX_TEXELS = 1024.0
 MAX_WORLD = MAX_COORDINATE
 # Seeds of the ray-traced reference's jitter hash are unsigned 64-bit integers.
 MAX_REFERENCE_SEED = 2**64 - 1
+# Light samples per pixel of the ray-traced reference: 2**16 keeps a pixel's rays (2 MiB of
+# ray buffers) far inside the memory bound and its visible fraction count / n exact in float32.
+MAX_REFERENCE_SAMPLES = 2**16

@@ -10,7 +10,8 @@ import math
 import numbers
 from dataclasses import dataclass
 
-from .constants import MAX_KERNEL_SIDE, MAX_REFERENCE_SEED, MAX_SEED, MAX_TAPS, MAX_TEXELS, MAX_WORLD
+from .constants import (MAX_KERNEL_SIDE, MAX_REFERENCE_SAMPLES, MAX_REFERENCE_SEED, MAX_SEED, MAX_TAPS, MAX_TEXELS,
+                        MAX_WORLD)
 from .errors import ParameterError, closest, escape, show
 
 # Window-depth parameters (biases, VSM's variance floor) live in [0, 1]: a larger value is the
@@ -210,6 +211,20 @@ def check_seed(seed, name: str = "seed", hi: int = MAX_REFERENCE_SEED) -> int:
     if not 0 <= seed <= hi:
         raise ParameterError(f"{name} must be in [0, {hi}], got {show(seed)}")
     return seed
+
+
+def check_samples(samples, name: str = "samples", hi: int = MAX_REFERENCE_SAMPLES) -> int:
+    """The reference's light samples per pixel: an integer in [1, ``hi``] (1 = the hard reference)."""
+    if isinstance(samples, bool) or not isinstance(samples, numbers.Integral):
+        if isinstance(samples, numbers.Real) and not isinstance(samples, bool) and math.isfinite(samples) and \
+                float(samples).is_integer():
+            samples = int(samples)
+        else:
+            raise ParameterError(f"{name} must be an integer, got {show(samples)}")
+    samples = int(samples)
+    if not 1 <= samples <= hi:
+        raise ParameterError(f"{name} must be in [1, {hi}], got {show(samples)}")
+    return samples
 
 
 def check_scene_params(params: dict, where: str) -> None:
