@@ -254,3 +254,91 @@ def test_wrappers_validate_their_inputs():
     with pytest.raises(ParameterError, match="blocked"):
         raygen.block_visibility(np.zeros(3, np.int32), raygen.allocate_rays(3, 4), 4, surf, 0, 3,
                                 np.ones(3, np.float32))
+
+
+# --- the hard reference's one-pass block kernel (hard_block_rays) -------------------------
+
+@pytest.mark.parametrize("kind", ["spot", "point", "directional"])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_hard_block_rays_are_the_numpy_paths_in_pixel_order(kind, dtype):
+    """A G-buffer-shaped (H*W) array with 40% of the pixels off the mask: the rays of the
+    covered ones are the NumPy path's bit for bit, each packed with its pixel; the pixels that
+    need no ray get 1 (off the mask, at the origin) or 0 (behind); blocks give the same."""
+    rng = np.random.default_rng(zlib.crc32(f"hard-{kind}-{np.dtype(dtype).name}".encode()))
+    size = 3000
+    lp = _light(kind, rng)
+    mask = rng.random(size) < 0.6
+    mask[:300] = False                                       # an uncovered run, then covered ones
+    pix = np.flatnonzero(mask)
+    p, nrm = _surface(rng, pix.size, lp, dtype)
+    points, normals = np.full((size, 3), np.nan, dtype), np.full((size, 3), np.nan, dtype)   # NaN off the mask
+    points[pix], normals[pix] = p, nrm
+    offset = float(rng.uniform(1e-5, 1e-2))
+    _, o, d, tf, status = naive.rays(lp, p, nrm, pix, 1, 0, False, offset)
+    L = lightsamples.make_sampling(lp, 1, False, 0)
+    for block in (size, 1000, 257):
+        bufs, ray_pixel = raygen.allocate_rays(block, 1), np.empty(block, np.int32)
+        vis = np.full(size, -1.0, np.float32)
+        got = {"o": [], "d": [], "tf": [], "pixel": []}
+        for lo in range(0, size, block):
+            r = raygen.hard_block_rays(L, points, normals, mask, lo, min(size, lo + block), offset, bufs, ray_pixel,
+                                       vis)
+            for key, a in (("o", bufs.origins), ("d", bufs.directions), ("tf", bufs.tfar), ("pixel", ray_pixel)):
+                got[key].append(a[:r].copy())
+        traced = status[:, 0] == raygen.STATUS_TRACED
+        np.testing.assert_array_equal(np.concatenate(got["pixel"]), pix[traced])
+        for key, want in (("o", o), ("d", d), ("tf", tf)):
+            np.testing.assert_array_equal(np.concatenate(got[key]).view(np.uint32), want.view(np.uint32))
+        expect = np.ones(size, np.float32)
+        expect[pix[status[:, 0] == raygen.STATUS_BEHIND]] = 0.0
+        untraced = np.ones(size, bool)
+        untraced[pix[traced]] = False
+        np.testing.assert_array_equal(vis[untraced], expect[untraced])
+        blocked = rng.random(int(traced.sum())) < 0.5
+        raygen.hard_block_visibility(blocked, np.concatenate(got["pixel"]), vis)
+        np.testing.assert_array_equal(vis[pix[traced]], np.where(blocked, 0.0, 1.0).astype(np.float32))
+
+
+def test_hard_block_rays_validation():
+    lp = {"type": "spot", "position": np.array([0.0, 3.0, 0.0]), "size": 0.0, "right": np.array([1.0, 0, 0]),
+          "up": np.array([0, 0, 1.0]), "forward": np.array([0, -1.0, 0])}
+    L = lightsamples.make_sampling(lp, 1, False, 0)
+    points, normals = np.zeros((4, 3), np.float32), np.tile(np.float32([0, 1, 0]), (4, 1))
+    mask, vis = np.ones(4, bool), np.ones(4, np.float32)
+    bufs, ray_pixel = raygen.allocate_rays(4, 1), np.empty(4, np.int32)
+    points[2, 1] = np.inf
+    with pytest.raises(ParameterError, match="pixel 2 or its normal is not finite"):
+        raygen.hard_block_rays(L, points, normals, mask, 0, 4, 1e-3, bufs, ray_pixel, vis)
+    mask[2] = False  # off the mask, a non-finite point is never read
+    assert raygen.hard_block_rays(L, points, normals, mask, 0, 4, 1e-3, bufs, ray_pixel, vis) == 3
+    with pytest.raises(ParameterError, match="do not hold"):
+        raygen.hard_block_rays(L, points, normals, mask, 0, 4, 1e-3, raygen.allocate_rays(3, 1), ray_pixel, vis)
+    with pytest.raises(ParameterError, match="range 2:5"):
+        raygen.hard_block_rays(L, points, normals, mask, 2, 5, 1e-3, bufs, ray_pixel, vis)
+    with pytest.raises(ParameterError, match="flat bool"):
+        raygen.hard_block_rays(L, points, normals, mask.astype(np.int8), 0, 4, 1e-3, bufs, ray_pixel, vis)
+    with pytest.raises(ParameterError, match="points and normals"):
+        raygen.hard_block_rays(L, points[:3], normals, mask, 0, 4, 1e-3, bufs, ray_pixel, vis)
+    soft = lightsamples.make_sampling(dict(lp, size=1.0), 4, True, 0)
+    with pytest.raises(ParameterError, match="hard reference"):
+        raygen.hard_block_rays(soft, points, normals, mask, 0, 4, 1e-3, bufs, ray_pixel, vis)
+    with pytest.raises(ParameterError, match="outside the 4 of vis"):
+        raygen.hard_block_visibility(np.zeros(1, bool), np.array([9], np.int32), vis)
+    with pytest.raises(ParameterError, match="blocked must be"):
+        raygen.hard_block_visibility(np.zeros(2, np.int32), ray_pixel, vis)
+
+
+def test_hard_block_rays_free_behind_and_traced_pixels():
+    """The cases of test_sample_at_the_ray_origin_is_free_and_visible through the block kernel:
+    at the origin 1 without a ray, behind 0 without a ray, traced from Embree's verdict."""
+    lp = {"type": "spot", "position": np.array([1.0, 2.0, 3.0]), "size": 0.0, "right": np.array([1.0, 0, 0]),
+          "up": np.array([0, 0, 1.0]), "forward": np.array([0, -1.0, 0])}
+    points = np.array([[1.0, 1.5, 3.0], [0.0, 0.0, 0.0], [0.0, 5.0, 0.0], [7.0, 7.0, 7.0]])
+    normals = np.array([[0.0, 1.0, 0.0], [0.0, 1.0, 0.0], [0.0, 1.0, 0.0], [0.0, 1.0, 0.0]])
+    mask = np.array([True, True, True, False])
+    L = lightsamples.make_sampling(lp, 1, False, 0)
+    bufs, ray_pixel, vis = raygen.allocate_rays(4, 1), np.empty(4, np.int32), np.full(4, -1.0, np.float32)
+    r = raygen.hard_block_rays(L, points, normals, mask, 0, 4, 0.5, bufs, ray_pixel, vis)
+    assert r == 1 and ray_pixel[0] == 1
+    raygen.hard_block_visibility(np.array([True]), ray_pixel[:1], vis)
+    assert vis.tolist() == [1.0, 0.0, 0.0, 1.0]   # free; blocked; behind; off the mask

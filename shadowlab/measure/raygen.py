@@ -44,8 +44,9 @@ from ..vocab.errors import ParameterError
 from .lightsamples import (LightSampling, Surface, check_range, disk_frame, jitter, on_directions, on_disk, on_square,
                            pixel_hash, point_at, raise_for_point, stratum_point)
 
-__all__ = ["RayBuffers", "covered_pixels", "allocate_rays", "generate_rays", "block_visibility", "STATUS_BEHIND",
-           "STATUS_FREE", "STATUS_TRACED", "BYTES_PER_RAY", "BYTES_PER_PIXEL"]
+__all__ = ["RayBuffers", "covered_pixels", "allocate_rays", "generate_rays", "block_visibility", "hard_block_rays",
+           "hard_block_visibility", "STATUS_BEHIND",
+           "STATUS_FREE", "STATUS_TRACED", "BYTES_PER_RAY", "BYTES_PER_PIXEL", "HARD_BYTES_PER_RAY"]
 
 #: Per-sample outcome written by :func:`generate_rays` when asked: behind the surface (not
 #: traced, not visible), at the ray origin (not traced, visible), traced (visible unless hit).
@@ -55,6 +56,8 @@ STATUS_BEHIND, STATUS_FREE, STATUS_TRACED = 0, 1, 2
 #: (int32 from embreex, then bool); and per pixel of a block: its index, traced and free counts.
 BYTES_PER_RAY = 6 * 4 + 4 + 4 + 1
 BYTES_PER_PIXEL = 8 + 4 + 4
+#: Bytes per ray of the hard reference beyond BYTES_PER_RAY: the ray's pixel (int32).
+HARD_BYTES_PER_RAY = 4
 
 
 class RayBuffers(NamedTuple):
@@ -235,6 +238,67 @@ def _hard_kernel(L, surf, lo, hi, offset, rays, status, S):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _hard_block_kernel(L, points, normals, mask, lo, hi, offset, o32, d32, tf32, ray_pixel, vis):
+    """The hard reference of the G-buffer pixels lo..hi in one pass: vis = 1 off the mask, 0
+    behind the surface, 1 at the origin; each traced ray packed with its pixel in
+    ``ray_pixel``. Per batch of pixels: the covered ones listed (no branch), their points
+    gathered, their rays computed densely (the loop LLVM vectorises, as _hard_kernel's) and
+    packed by unconditional stores at the next slot (a slot is only kept for a traced ray).
+    Returns the rays written, or -1 - pixel for a non-finite covered point or normal."""
+    B = _HARD_BATCH
+    S = _Scratch(np.empty(B, np.float32), np.empty(B, np.float32), np.empty(B, np.float32), np.empty(B, np.float32),
+                 np.empty(B, np.int8), np.empty(B, np.float32), np.empty(B, np.float32), np.empty(B, np.float32))
+    G = np.empty((6, B))
+    index = np.empty(B, np.int64)
+    tf_bits = S.tf.view(np.uint32)
+    directional = L.kind == DIRECTIONAL
+    r = 0
+    for b in range(lo, hi, B):
+        m = 0
+        for i in range(b, min(b + B, hi)):
+            vis[i] = 1.0
+            index[m] = i
+            m += np.int64(mask[i])
+        for j in range(m):
+            q = index[j]
+            G[0, j], G[1, j], G[2, j] = points[q, 0], points[q, 1], points[q, 2]
+            G[3, j], G[4, j], G[5, j] = normals[q, 0], normals[q, 1], normals[q, 2]
+        finite = True
+        for j in range(m):
+            p, nv = (G[0, j], G[1, j], G[2, j]), (G[3, j], G[4, j], G[5, j])
+            finite &= _finite(p, nv)
+            o = (p[0] + offset * nv[0], p[1] + offset * nv[1], p[2] + offset * nv[2])
+            _ray(S, j, p, nv, o, L.centre, directional)
+            S.ox[j], S.oy[j], S.oz[j] = np.float32(o[0]), np.float32(o[1]), np.float32(o[2])
+        if not finite:
+            for j in range(m):
+                if not _finite((G[0, j], G[1, j], G[2, j]), (G[3, j], G[4, j], G[5, j])):
+                    return -1 - index[j]
+        _round_down_tfar(tf_bits, m)
+        for j in range(m):
+            # r <= the covered pixels before this one < hi - lo <= the buffers' rays.
+            state = S.status[j]
+            o32[r, 0], o32[r, 1], o32[r, 2] = S.ox[j], S.oy[j], S.oz[j]
+            d32[r, 0], d32[r, 1], d32[r, 2] = S.dx[j], S.dy[j], S.dz[j]
+            tf32[r] = S.tf[j]
+            ray_pixel[r] = np.int32(index[j])
+            vis[index[j]] = 0.0 if state == STATUS_BEHIND else 1.0
+            r += np.int64(state == STATUS_TRACED)
+    return r
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _hard_scatter_kernel(blocked, ray_pixel, vis):
+    """vis[ray_pixel[k]] = 0 if ray k is blocked else 1; -1 - k if its pixel is outside vis."""
+    for k in range(blocked.size):
+        p = ray_pixel[k]
+        if not 0 <= p < vis.size:
+            return -1 - k
+        vis[p] = 0.0 if blocked[k] else 1.0
+    return 0
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _rays_kernel(L, surf, lo, hi, offset, rays, status):
     """Rays of surface points lo..hi packed into ``rays``; returns the number written, or
     -1 - i if point i or its normal is not finite."""
@@ -330,6 +394,58 @@ def generate_rays(L: LightSampling, surf: Surface, lo: int, hi: int, offset: flo
 
 
 _NO_STATUS = np.empty((0, 0), dtype=np.int8)
+
+
+def hard_block_rays(L: LightSampling, points: np.ndarray, normals: np.ndarray, mask: np.ndarray, lo: int, hi: int,
+                    offset: float, rays: RayBuffers, ray_pixel: np.ndarray, vis: np.ndarray) -> int:
+    """The hard reference's rays of G-buffer pixels ``lo:hi`` (one to the light centre per
+    covered pixel) into ``rays``, and the visibility of the pixels that need no tracing.
+
+    points, normals: the G-buffer's (H*W, 3) float32/float64 world-space position and
+    geometric normal; mask: (H*W,) bool coverage; vis: (H*W,) float32, receives 1 off the
+    mask or at the ray origin and 0 behind the surface for pixels lo:hi (a traced pixel's
+    value is set by :func:`hard_block_visibility` from Embree's verdict); ray_pixel: (R,)
+    int32, the pixel of each ray. ``rays`` and ``ray_pixel`` hold at least ``hi - lo`` rays.
+    Returns the number of rays written; ParameterError if a covered point or normal of the
+    range is not finite. The rays are bit for bit those of :func:`generate_rays`.
+    """
+    lo, hi = int(lo), int(hi)
+    size = mask.shape[0] if mask.ndim == 1 else -1
+    if mask.dtype != np.bool_ or size < 0 or vis.dtype != np.float32 or vis.shape != (size,):
+        raise ParameterError(f"mask and vis must be flat bool and float32 arrays of one size, got {mask.dtype} "
+                             f"{mask.shape} and {vis.dtype} {vis.shape}")
+    if points.shape != (size, 3) or normals.shape != points.shape or points.dtype != normals.dtype \
+            or points.dtype not in (np.float32, np.float64):
+        raise ParameterError(f"points and normals must be float ({size}, 3) arrays, got {points.dtype} {points.shape} "
+                             f"and {normals.dtype} {normals.shape}")
+    if not 0 <= lo <= hi <= size:
+        raise ParameterError(f"range {lo}:{hi} outside the {size} pixels")
+    if rays.origins.shape[0] < hi - lo or ray_pixel.dtype != np.int32 or ray_pixel.shape[0] < hi - lo:
+        raise ParameterError(f"ray buffers ({rays.origins.shape[0]} rays, ray_pixel {ray_pixel.dtype} "
+                             f"{ray_pixel.shape}) do not hold the {hi - lo} pixels' rays")
+    if L.soft:
+        raise ParameterError("hard_block_rays traces the hard reference (one sample per pixel)")
+    r = int(_hard_block_kernel(L, points, normals, mask, lo, hi, float(offset), rays.origins, rays.directions,
+                               rays.tfar, ray_pixel, vis))
+    if r < 0:
+        raise ParameterError(f"surface point of pixel {-1 - r} or its normal is not finite "
+                             "(G-buffer position / geometric_normal)")
+    return r
+
+
+def hard_block_visibility(blocked: np.ndarray, ray_pixel: np.ndarray, vis: np.ndarray) -> None:
+    """``vis[ray_pixel[k]]`` = 0 if ray k of :func:`hard_block_rays` is blocked, else 1.
+
+    blocked: (R,) bool Embree verdicts, ray_pixel: at least R int32 pixels, vis: flat float32.
+    """
+    if blocked.dtype != np.bool_ or blocked.ndim != 1 or ray_pixel.dtype != np.int32 \
+            or ray_pixel.shape[0] < blocked.size or vis.dtype != np.float32 or vis.ndim != 1:
+        raise ParameterError(f"blocked must be 1-D bool, ray_pixel int32 as long, vis flat float32; got "
+                             f"{blocked.dtype} {blocked.shape}, {ray_pixel.dtype} {ray_pixel.shape}, "
+                             f"{vis.dtype} {vis.shape}")
+    code = int(_hard_scatter_kernel(blocked, ray_pixel, vis))
+    if code < 0:
+        raise ParameterError(f"pixel {int(ray_pixel[-1 - code])} of ray {-1 - code} outside the {vis.size} of vis")
 
 
 def block_visibility(blocked: np.ndarray, rays: RayBuffers, n: int, surf: Surface, lo: int, hi: int,

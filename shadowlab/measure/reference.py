@@ -80,8 +80,8 @@ from ..vocab.constants import LIGHT_TYPES
 from ..vocab.errors import ParameterError
 from ..vocab.params import check_samples, check_seed
 from .lightsamples import grid_shape, hash_uniforms, light_targets, make_sampling, make_surface
-from .raygen import (BYTES_PER_PIXEL, BYTES_PER_RAY, STATUS_FREE, STATUS_TRACED, allocate_rays, block_visibility,
-                     covered_pixels, generate_rays)
+from .raygen import (BYTES_PER_PIXEL, BYTES_PER_RAY, HARD_BYTES_PER_RAY, STATUS_FREE, STATUS_TRACED, allocate_rays,
+                     block_visibility, covered_pixels, generate_rays, hard_block_rays, hard_block_visibility)
 from .raytrace import RayCaster
 
 __all__ = ["RAY_OFFSET_REL", "REFERENCE_CHUNK_RAYS", "reference_visibility", "stratified_grid_shape",
@@ -103,6 +103,9 @@ REFERENCE_CHUNK_RAYS: int = 1 << 20
 
 #: Smallest block of rays a worker thread takes (amortises the per-block call overhead).
 _MIN_BLOCK_RAYS: int = 1 << 15
+#: Smallest block of pixels of the hard reference: its blocks cost three calls and no scan,
+#: so they can be small, and the threads finish within a few microseconds of each other.
+_MIN_HARD_BLOCK_PIXELS: int = 1 << 13
 
 
 def sample_uniforms(seed: int, pixel: np.ndarray, sample: np.ndarray, dim: int) -> np.ndarray:
@@ -322,20 +325,85 @@ def _trace_blocks(caster: RayCaster, L, points: np.ndarray, normals: np.ndarray,
                     bar.update(m)
         return traced, seconds
 
+    results = _run_workers(workers, worker, bar)
+    buffer_bytes = workers * per_block * (n * BYTES_PER_RAY + BYTES_PER_PIXEL)
+    return sum(r for r, _ in results), sum(t for _, t in results), workers, buffer_bytes
+
+
+def _run_workers(workers: int, worker, bar) -> list:
+    """``worker()`` on ``workers`` threads, the calling thread being one; their results. Closes
+    the progress bar ``bar`` (or None) whatever happens."""
     try:
         if workers == 1:
+            return [worker()]
+        futures = [_pool(workers - 1).submit(worker) for _ in range(workers - 1)]
+        try:
             results = [worker()]
-        else:  # the calling thread is one of the workers
-            futures = [_pool(workers - 1).submit(worker) for _ in range(workers - 1)]
-            try:
-                results = [worker()]
-            finally:
-                results_others = [f.result() for f in futures]
-            results += results_others
+        finally:
+            results_others = [f.result() for f in futures]
+        return results + results_others
     finally:
         if bar is not None:
             bar.close()
-    buffer_bytes = workers * per_block * (n * BYTES_PER_RAY + BYTES_PER_PIXEL)
+
+
+def _trace_hard_blocks(caster: RayCaster, L, points: np.ndarray, normals: np.ndarray, mask: np.ndarray,
+                       offset: float, chunk_rays: int, vis: np.ndarray, progress: bool) -> tuple[int, float, int, int]:
+    """:func:`_trace_blocks` for the hard reference (one ray per covered pixel): a block is a
+    guided share, 1 / (2 * threads), of the *pixels* left (covered or not, between
+    _MIN_HARD_BLOCK_PIXELS and the memory bound), which one kernel call lists, generates
+    and packs (:func:`raygen.hard_block_rays`, writing the untraced pixels' visibility),
+    Embree traces and one more call scatters to the traced pixels; no pass over the
+    coverage or the pixels before it. Returns what _trace_blocks returns."""
+    workers = max(1, caster.threads)
+    size = mask.size
+    cap = max(1, chunk_rays // workers)           # pixels, so rays, per block: the memory bound
+    smallest = min(cap, _MIN_HARD_BLOCK_PIXELS)
+    workers = max(1, min(workers, -(-size // smallest)))
+    per_block = min(cap, max(1, size), max(smallest, -(-size // (2 * workers))))   # the first block is the largest
+    lock = threading.Lock()
+    failed = threading.Event()          # one worker's error stops the others
+    state = {"pixel": 0}                # next pixel to hand out
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=size, desc="reference rays", unit="px")
+
+    def next_block():
+        with lock:
+            lo = state["pixel"]
+            if lo >= size or failed.is_set():
+                return None
+            hi = min(size, lo + min(per_block, max(smallest, -(-(size - lo) // (2 * workers)))))
+            state["pixel"] = hi
+            return lo, hi
+
+    def worker() -> tuple[int, float]:
+        rays = allocate_rays(per_block, 1)
+        ray_pixel = np.empty(per_block, dtype=np.int32)
+        traced, seconds = 0, 0.0
+        while True:
+            block = next_block()
+            if block is None:
+                break
+            lo, hi = block
+            try:
+                r = hard_block_rays(L, points, normals, mask, lo, hi, offset, rays, ray_pixel, vis)
+                t0 = time.perf_counter()
+                blocked = caster.occluded_rays(rays.origins[:r], rays.directions[:r], rays.tfar[:r])
+                seconds += time.perf_counter() - t0
+                hard_block_visibility(blocked, ray_pixel, vis)
+            except BaseException:
+                failed.set()
+                raise
+            traced += r
+            if bar is not None:
+                with lock:
+                    bar.update(hi - lo)
+        return traced, seconds
+
+    results = _run_workers(workers, worker, bar)
+    buffer_bytes = workers * per_block * (BYTES_PER_RAY + HARD_BYTES_PER_RAY)
     return sum(r for r, _ in results), sum(t for _, t in results), workers, buffer_bytes
 
 
@@ -427,8 +495,9 @@ def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: b
         raise ParameterError(f"chunk_rays must be >= 1, got {chunk_rays}")
     vis = np.empty(H * W, dtype=np.float32)
     L = make_sampling(lp, n, soft, seed)
-    n_rays, embree_seconds, workers, buffer_bytes = _trace_blocks(caster, L, points, normals, mask.reshape(-1), offset,
-                                                                  chunk, vis, progress)
+    trace = _trace_blocks if L.soft else _trace_hard_blocks
+    n_rays, embree_seconds, workers, buffer_bytes = trace(caster, L, points, normals, mask.reshape(-1), offset, chunk,
+                                                          vis, progress)
     trace_seconds = embree_seconds / workers
 
     if stats is not None:
