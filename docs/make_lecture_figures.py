@@ -293,7 +293,7 @@ def exp_pcss(cfg, out, numbers):
         scene = build(d, f"pcss h={hb}")
         sm = render_shadow_map(scene)
         ref = reference_visibility(scene, gb, samples=cfg["samples"])[0]
-        vis = visibility(gb, sm, "pcss")[0]
+        vis = visibility(gb, sm, "pcss", blocker_samples=16, filter_samples=16)[0]  # NVIDIA's 16 + 16
         d_r, d_b = PCSS_LIGHT_HEIGHT, PCSS_LIGHT_HEIGHT - hb
         predicted = PCSS_LIGHT_SIZE * (d_r - d_b) / d_b
         rows.append({"occluder_height": hb, "d_blocker": d_b, "d_receiver": d_r, "predicted_width": predicted,

@@ -28,6 +28,9 @@ TECHNIQUE_CASES = (
     ("pcf", {}), ("pcf", {"size": 5, "receiver_plane": False}), ("pcf", {"kernel": "poisson", "samples": 12}),
     ("pcf", {"kernel": "vogel", "samples": 16, "radius": 2.5}), ("pcf", {"kernel": "bilinear"}),
     ("pcss", {}), ("pcss", {"blocker_samples": 32, "filter_samples": 64}), ("pcss", {"search": "fixed"}),
+    # The defaults before issue 15 made them 32 + 100: the same digests as "pcss" had then.
+    ("pcss", {"blocker_samples": 16, "filter_samples": 16}),
+    ("pcss", {"search": "fixed", "blocker_samples": 16, "filter_samples": 16}),
     ("vsm", {}), ("vsm", {"filter": "gaussian", "blur": 7}), ("esm", {}),
 )
 

@@ -238,6 +238,29 @@ def test_pcss_matches_the_parallel_squares_closed_form(occluder_height):
     assert np.abs(vis - truth)[floor & ~penumbra].mean() < 0.005
 
 
+@pytest.mark.parametrize("occluder_height", [0.5, 1.0, 2.0])
+def test_pcss_is_accurate_at_its_default_settings(occluder_height):
+    """Issue 15, accurate by default: with no parameter given, PCSS's penumbra on the
+    parallel-squares scene is within 0.04 (mean absolute error) of the closed form, and the
+    defaults are at least the 32 + 64 taps of the benchmark."""
+    defaults = check_params("pcss", {})
+    assert defaults["blocker_samples"] >= 32 and defaults["filter_samples"] >= 64
+    light_height, side, size = 4.0, 1.0, 0.6
+    scene = parallel_squares_scene(occluder_height, light_height, side, size, resolution=1024, image=200)
+    gb, sm = sl.render_gbuffer(scene), sl.render_shadow_map(scene)
+    floor = gb.mesh_id == 0
+    truth = parallel_squares_closed_form(gb.position.astype(np.float64), occluder_height, light_height, side, size)
+    penumbra = floor & (truth > 0.001) & (truth < 0.999)
+    assert penumbra.sum() > 500  # the penumbra is hundreds of pixels wide: the mean means something
+    vis = sl.visibility(gb, sm, "pcss")
+    mae = np.abs(vis - truth)[penumbra].mean()
+    # Measured 0.029 / 0.025 / 0.030 for heights 0.5 / 1 / 2 (16 + 16 taps: 0.096 / 0.076 / 0.079).
+    assert mae <= 0.04, mae
+    assert np.abs(vis - truth)[floor & ~penumbra].mean() < 0.005
+    old = sl.visibility(gb, sm, "pcss", blocker_samples=16, filter_samples=16)
+    assert np.abs(old - truth)[penumbra].mean() > 0.05  # the test has teeth: the old defaults fail it
+
+
 def test_pcss_penumbra_grows_as_the_formula_says():
     light_height, side, size = 4.0, 1.0, 0.6
     widths, truths, formula = [], [], []

@@ -85,8 +85,13 @@ TECHNIQUE_PARAMS = {
         "light_size": Param(None, "world / degrees", "area light width (spot, world units), diameter "
                             "(point) or angular width in degrees (directional); default: the scene's", lo=0.0,
                             hi=MAX_LIGHT_SIZE),
-        "blocker_samples": Param(16, "taps", "blocker-search taps", lo=1, hi=MAX_TAPS, integer=True),
-        "filter_samples": Param(16, "taps", "filtering taps", lo=1, hi=MAX_TAPS, integer=True),
+        # Accurate by default (issue 15): 32 + 100 taps keep the penumbra's mean absolute error
+        # under 0.04 against the closed form of a square occluder under a square light
+        # (tests/test_techniques.py); NVIDIA's 16 + 16 gave 0.076-0.096, 32 + 64 0.037-0.044.
+        "blocker_samples": Param(32, "taps", "blocker-search taps (an n x n grid, n = round(sqrt))", lo=1,
+                                 hi=MAX_TAPS, integer=True),
+        "filter_samples": Param(100, "taps", "filtering taps (an n x n grid, n = round(sqrt); a disk for "
+                                "point lights)", lo=1, hi=MAX_TAPS, integer=True),
         "search": Param("similar_triangles", "-", "blocker-search region: 'similar_triangles' from the "
                         "light size and receiver depth, or 'fixed' (search_radius)",
                         choices=("similar_triangles", "fixed")),
