@@ -10,7 +10,8 @@ import math
 import numbers
 from dataclasses import dataclass
 
-from .constants import MAX_KERNEL_SIDE, MAX_REFERENCE_SEED, MAX_SEED, MAX_TAPS, MAX_TEXELS, MAX_WORLD
+from .constants import (MAX_KERNEL_SIDE, MAX_REFERENCE_SAMPLES, MAX_REFERENCE_SEED, MAX_SEED, MAX_TAPS, MAX_TEXELS,
+                        MAX_WORLD)
 from .errors import ParameterError, closest, escape, show
 
 # Window-depth parameters (biases, VSM's variance floor) live in [0, 1]: a larger value is the
@@ -103,8 +104,13 @@ TECHNIQUE_PARAMS = {
         "light_size": Param(None, "world / degrees", "area light width (spot, world units), diameter "
                             "(point) or angular width in degrees (directional); default: the scene's", lo=0.0,
                             hi=MAX_LIGHT_SIZE),
-        "blocker_samples": Param(16, "taps", "blocker-search taps", lo=1, hi=MAX_TAPS, integer=True),
-        "filter_samples": Param(16, "taps", "filtering taps", lo=1, hi=MAX_TAPS, integer=True),
+        # Accurate by default (issue 15): 32 + 100 taps keep the penumbra's mean absolute error
+        # under 0.04 against the closed form of a square occluder under a square light
+        # (tests/test_techniques.py); NVIDIA's 16 + 16 gave 0.076-0.096, 32 + 64 0.037-0.044.
+        "blocker_samples": Param(32, "taps", "blocker-search taps (an n x n grid, n = round(sqrt))", lo=1,
+                                 hi=MAX_TAPS, integer=True),
+        "filter_samples": Param(100, "taps", "filtering taps (an n x n grid, n = round(sqrt); a disk for "
+                                "point lights)", lo=1, hi=MAX_TAPS, integer=True),
         "search": Param("similar_triangles", "-", "blocker-search region: 'similar_triangles' from the "
                         "light size and receiver depth, or 'fixed' (search_radius)",
                         choices=("similar_triangles", "fixed")),
@@ -246,6 +252,20 @@ def check_seed(seed, name: str = "seed", hi: int = MAX_REFERENCE_SEED) -> int:
     if not 0 <= seed <= hi:
         raise ParameterError(f"{name} must be in [0, {hi}], got {show(seed)}")
     return seed
+
+
+def check_samples(samples, name: str = "samples", hi: int = MAX_REFERENCE_SAMPLES) -> int:
+    """The reference's light samples per pixel: an integer in [1, ``hi``] (1 = the hard reference)."""
+    if isinstance(samples, bool) or not isinstance(samples, numbers.Integral):
+        if isinstance(samples, numbers.Real) and not isinstance(samples, bool) and math.isfinite(samples) and \
+                float(samples).is_integer():
+            samples = int(samples)
+        else:
+            raise ParameterError(f"{name} must be an integer, got {show(samples)}")
+    samples = int(samples)
+    if not 1 <= samples <= hi:
+        raise ParameterError(f"{name} must be in [1, {hi}], got {show(samples)}")
+    return samples
 
 
 def check_scene_params(params: dict, where: str) -> None:
