@@ -1,0 +1,330 @@
+"""The rasterizer's triangle setup: clip, snap, build the depth plane, bin into row bands.
+
+Steps 1-3 of :mod:`shadowlab.core.raster` (clip-space transform, homogeneous clipping,
+perspective divide and snapping) and the per-triangle part of step 5 (the window-depth
+plane), done once per triangle so the band loop only walks pixels. The result is a
+:class:`SubTriangles` record, then :func:`bin_sub_triangles` lists, per band of rows, the
+sub-triangles overlapping it in input order.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+# Window coordinates are snapped to 1/2**SUBPIXEL_BITS pixel (GL implementations use 8 bits).
+SUBPIXEL_BITS = 8
+SUBPIXEL = 1 << SUBPIXEL_BITS
+HALF_PIXEL = SUBPIXEL // 2
+# Geometry is clipped to this many pixels around the viewport, which keeps every integer
+# edge function below 2**62 (coordinates < 2**(21+8), products < 2**60) and every snapped
+# coordinate inside int32.
+GUARD_BAND_PX = 1 << 21
+# Maximum vertices of a triangle clipped by 6 planes (3 + 6).
+MAX_CLIP_VERTS = 9
+# Triangles per parallel work item of the setup and binning passes.
+SETUP_CHUNK = 4096
+# Depth plane columns of SubTriangles.plane.
+PLANE_Z0, PLANE_DZDX, PLANE_DZDY, PLANE_X0, PLANE_Y0 = range(5)
+# Bytes of one sub-triangle (x, y: 3 int32 each, plane: 5 float64, tri: int32) and of its
+# binning (band range, list entry: int64).
+SUB_TRIANGLE_BYTES = 6 * 4 + 5 * 8 + 4 + 3 * 8
+
+
+class SubTriangles(NamedTuple):
+    """Clipped, snapped triangles ready to rasterize, one row each (S rows).
+
+    x, y: (S, 3) int32 window positions in 1/SUBPIXEL pixels (row 0 at the top), positive
+    signed area; plane: (S, 5) float64 window-depth plane z(px, py) = z0 + dzdx (px - x0) +
+    dzdy (py - y0) in pixel units (columns PLANE_*), built on the unsnapped vertices; tri: (S,)
+    int32 input triangle index, -1 for an empty slot.
+    """
+
+    x: np.ndarray
+    y: np.ndarray
+    plane: np.ndarray
+    tri: np.ndarray
+
+
+class SnappedPolygon(NamedTuple):
+    """Scratch of one clipped polygon in window coordinates (MAX_CLIP_VERTS entries each):
+    x, y int64 snapped to 1/SUBPIXEL pixel; z window depth; fx, fy unsnapped, in pixels."""
+
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    fx: np.ndarray
+    fy: np.ndarray
+
+
+def sub_triangles(n: int) -> SubTriangles:
+    """An uninitialised SubTriangles of n rows."""
+    return SubTriangles(np.empty((n, 3), dtype=np.int32), np.empty((n, 3), dtype=np.int32),
+                        np.empty((n, 5), dtype=np.float64), np.empty(n, dtype=np.int32))
+
+
+@njit(cache=True)
+def _clip_triangle(tri, m, gx, gy, buf_a, buf_b):
+    """Clip one world-space triangle in homogeneous clip space; returns the vertex count.
+
+    ``buf_a`` (MAX_CLIP_VERTS, 4) receives the clip-space polygon (x, y, z, w); ``buf_b`` is
+    scratch. The planes are z >= -w (near), z <= w (far), |x| <= gx*w, |y| <= gy*w (guard band).
+    """
+    for i in range(3):
+        for r in range(4):
+            buf_a[i, r] = m[r, 0] * tri[i, 0] + m[r, 1] * tri[i, 1] + m[r, 2] * tri[i, 2] + m[r, 3]
+    # Most triangles lie inside every plane: keep them as they are.
+    inside = True
+    for i in range(3):
+        x, y, z, w = buf_a[i, 0], buf_a[i, 1], buf_a[i, 2], buf_a[i, 3]
+        if z + w < 0.0 or w - z < 0.0 or x + gx * w < 0.0 or gx * w - x < 0.0 or y + gy * w < 0.0 or gy * w - y < 0.0:
+            inside = False
+    if inside:
+        return 3 if buf_a[0, 3] > 0.0 and buf_a[1, 3] > 0.0 and buf_a[2, 3] > 0.0 else 0
+    n = 3
+    # (coefficients of x, y, z, w) of each plane: inside when the dot product is >= 0.
+    for plane in range(6):
+        if plane == 0:
+            px, py, pz, pw = 0.0, 0.0, 1.0, 1.0
+        elif plane == 1:
+            px, py, pz, pw = 0.0, 0.0, -1.0, 1.0
+        elif plane == 2:
+            px, py, pz, pw = 1.0, 0.0, 0.0, gx
+        elif plane == 3:
+            px, py, pz, pw = -1.0, 0.0, 0.0, gx
+        elif plane == 4:
+            px, py, pz, pw = 0.0, 1.0, 0.0, gy
+        else:
+            px, py, pz, pw = 0.0, -1.0, 0.0, gy
+        src = buf_a if plane % 2 == 0 else buf_b
+        dst = buf_b if plane % 2 == 0 else buf_a
+        all_inside = True
+        for i in range(n):
+            if px * src[i, 0] + py * src[i, 1] + pz * src[i, 2] + pw * src[i, 3] < 0.0:
+                all_inside = False
+        if all_inside:
+            for i in range(n):
+                for r in range(4):
+                    dst[i, r] = src[i, r]
+            continue
+        k = 0
+        for i in range(n):
+            j = (i + 1) % n
+            di = px * src[i, 0] + py * src[i, 1] + pz * src[i, 2] + pw * src[i, 3]
+            dj = px * src[j, 0] + py * src[j, 1] + pz * src[j, 2] + pw * src[j, 3]
+            if di >= 0.0:
+                for r in range(4):
+                    dst[k, r] = src[i, r]
+                k += 1
+            if (di >= 0.0) != (dj >= 0.0):
+                # Interpolate from the inside vertex to the outside one, so the two triangles
+                # sharing this edge compute the very same intersection point.
+                if di >= 0.0:
+                    t = di / (di - dj)
+                    for r in range(4):
+                        dst[k, r] = src[i, r] + t * (src[j, r] - src[i, r])
+                else:
+                    t = dj / (dj - di)
+                    for r in range(4):
+                        dst[k, r] = src[j, r] + t * (src[i, r] - src[j, r])
+                k += 1
+        n = k
+        if n < 3:
+            return 0
+    # Only a vertex at clip-space origin (a singular clip_from_world) is inside every plane with
+    # w = 0: drop such a polygon rather than divide by its w.
+    for i in range(n):
+        if buf_a[i, 3] <= 0.0:
+            return 0
+    return n  # six planes, alternating buffers: the last one wrote into buf_a
+
+
+@njit(cache=True)
+def _snap_polygon(poly, n, width, height, snapped):
+    """Perspective divide + viewport transform of a clipped polygon (n vertices) into ``snapped``.
+
+    ``snapped.x, y`` get the coordinates snapped to subpixels (for coverage), ``fx, fy`` the
+    exact ones in pixels (for the depth plane, so depth is the surface's at the pixel centre).
+    """
+    xs, ys, zs, fxs, fys = snapped
+    for i in range(n):
+        w = poly[i, 3]
+        x_ndc = poly[i, 0] / w
+        y_ndc = poly[i, 1] / w
+        z_ndc = poly[i, 2] / w
+        # Row 0 is the top of the image: window y grows downwards from NDC y = +1.
+        fxs[i] = (x_ndc + 1.0) * 0.5 * width
+        fys[i] = (1.0 - y_ndc) * 0.5 * height
+        xs[i] = np.int64(np.round(fxs[i] * SUBPIXEL))
+        ys[i] = np.int64(np.round(fys[i] * SUBPIXEL))
+        zs[i] = 0.5 * z_ndc + 0.5
+
+
+@njit(cache=True)
+def _depth_plane(snapped, i0, i1, i2, plane, s):
+    """Row ``s`` of ``plane``: the window-depth plane through vertices i0, i1, i2 of ``snapped``
+    at their unsnapped positions (the snapped ones if those are collinear), in pixel units."""
+    xs, ys, zs, fxs, fys = snapped
+    z0, z1, z2 = zs[i0], zs[i1], zs[i2]
+    fx0, fx1, fx2 = fxs[i0], fxs[i1], fxs[i2]
+    fy0, fy1, fy2 = fys[i0], fys[i1], fys[i2]
+    area = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
+    if area == 0.0:
+        # Degenerate before snapping: use the snapped positions, which have area.
+        fx0, fx1, fx2 = xs[i0] / SUBPIXEL, xs[i1] / SUBPIXEL, xs[i2] / SUBPIXEL
+        fy0, fy1, fy2 = ys[i0] / SUBPIXEL, ys[i1] / SUBPIXEL, ys[i2] / SUBPIXEL
+        area = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
+    plane[s, PLANE_Z0] = z0
+    plane[s, PLANE_DZDX] = ((z1 - z0) * (fy2 - fy0) - (z2 - z0) * (fy1 - fy0)) / area
+    plane[s, PLANE_DZDY] = ((fx1 - fx0) * (z2 - z0) - (fx2 - fx0) * (z1 - z0)) / area
+    plane[s, PLANE_X0] = fx0
+    plane[s, PLANE_Y0] = fy0
+
+
+@njit(cache=True)
+def _emit_fan(snapped, n, tri_index, width, height, subs, start):
+    """Write the fan triangles of a snapped polygon (n vertices) that can cover a pixel centre,
+    from slot ``start`` of ``subs``.
+
+    Each is stored with positive signed area (vertices swapped if needed: no culling).
+    Triangles with zero area, or whose bounding box holds no pixel centre of the image, are
+    dropped. Returns the number written (or that would be written if ``subs`` is empty).
+    """
+    xs, ys = snapped.x, snapped.y
+    sub_x, sub_y, sub_plane, sub_tri = subs
+    count = 0
+    for k in range(1, n - 1):
+        x0, y0, x1, y1, x2, y2 = xs[0], ys[0], xs[k], ys[k], xs[k + 1], ys[k + 1]
+        area = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+        if area == 0:
+            continue
+        col_lo = max((min(x0, min(x1, x2)) - HALF_PIXEL + SUBPIXEL - 1) // SUBPIXEL, 0)
+        col_hi = min((max(x0, max(x1, x2)) - HALF_PIXEL) // SUBPIXEL, width - 1)
+        row_lo = max((min(y0, min(y1, y2)) - HALF_PIXEL + SUBPIXEL - 1) // SUBPIXEL, 0)
+        row_hi = min((max(y0, max(y1, y2)) - HALF_PIXEL) // SUBPIXEL, height - 1)
+        if col_lo > col_hi or row_lo > row_hi:
+            continue
+        if sub_x.shape[0] > 0:
+            s = start + count
+            a, b = (k, k + 1) if area > 0 else (k + 1, k)
+            sub_x[s, 0], sub_x[s, 1], sub_x[s, 2] = xs[0], xs[a], xs[b]
+            sub_y[s, 0], sub_y[s, 1], sub_y[s, 2] = ys[0], ys[a], ys[b]
+            _depth_plane(snapped, 0, a, b, sub_plane, s)
+            sub_tri[s] = tri_index
+        count += 1
+    return count
+
+
+@njit(cache=True)
+def _trivially_inside(tri, m, gx, gy):
+    """True when all three vertices are inside every clipping plane (no clipping needed)."""
+    for i in range(3):
+        x = m[0, 0] * tri[i, 0] + m[0, 1] * tri[i, 1] + m[0, 2] * tri[i, 2] + m[0, 3]
+        y = m[1, 0] * tri[i, 0] + m[1, 1] * tri[i, 1] + m[1, 2] * tri[i, 2] + m[1, 3]
+        z = m[2, 0] * tri[i, 0] + m[2, 1] * tri[i, 1] + m[2, 2] * tri[i, 2] + m[2, 3]
+        w = m[3, 0] * tri[i, 0] + m[3, 1] * tri[i, 1] + m[3, 2] * tri[i, 2] + m[3, 3]
+        if z + w < 0.0 or w - z < 0.0 or x + gx * w < 0.0 or gx * w - x < 0.0 or y + gy * w < 0.0 or gy * w - y < 0.0:
+            return False
+    return True
+
+
+@njit(cache=True, parallel=True)
+def setup_kernel(triangles, clip_from_world, width, height, gx, gy, counts, offsets, subs, count_only):
+    """Clip and snap every triangle; first call counts sub-triangles, second call writes them.
+
+    gx, gy: the guard band in NDC units; counts, offsets: (T,) int64 sub-triangles of each
+    input triangle and where they start in ``subs`` (a SubTriangles, empty when counting).
+    """
+    n_tris = triangles.shape[0]
+    n_chunks = (n_tris + SETUP_CHUNK - 1) // SETUP_CHUNK
+    # Records are passed into the parallel loop as their arrays (a parfor copies tuples by value).
+    sub_x, sub_y, sub_plane, sub_tri = subs
+    for chunk in prange(n_chunks):
+        chunk_subs = SubTriangles(sub_x, sub_y, sub_plane, sub_tri)
+        poly = np.empty((MAX_CLIP_VERTS, 4))
+        scratch = np.empty((MAX_CLIP_VERTS, 4))
+        snapped = SnappedPolygon(np.empty(MAX_CLIP_VERTS, dtype=np.int64), np.empty(MAX_CLIP_VERTS, dtype=np.int64),
+                                 np.empty(MAX_CLIP_VERTS), np.empty(MAX_CLIP_VERTS), np.empty(MAX_CLIP_VERTS))
+        for t in range(chunk * SETUP_CHUNK, min((chunk + 1) * SETUP_CHUNK, n_tris)):
+            if count_only and _trivially_inside(triangles[t], clip_from_world, gx, gy):
+                counts[t] = 1  # reserve one slot; the write pass marks it dead if it covers nothing
+                continue
+            n = _clip_triangle(triangles[t], clip_from_world, gx, gy, poly, scratch)
+            if n < 3:
+                if not count_only and counts[t] > 0:
+                    sub_tri[offsets[t]] = -1  # a reserved slot that turned out empty
+                continue
+            _snap_polygon(poly, n, width, height, snapped)
+            if count_only:
+                counts[t] = _emit_fan(snapped, n, t, width, height, chunk_subs, 0)
+            elif _emit_fan(snapped, n, t, width, height, chunk_subs, offsets[t]) < counts[t]:
+                sub_tri[offsets[t]] = -1  # the reserved slot of an unclipped triangle stays empty
+
+
+@njit(cache=True)
+def _band_range(sub_y, s, height, band_rows):
+    """(first, last) band whose rows' centres sub-triangle s covers; first > last if none."""
+    ymin = min(sub_y[s, 0], min(sub_y[s, 1], sub_y[s, 2]))
+    ymax = max(sub_y[s, 0], max(sub_y[s, 1], sub_y[s, 2]))
+    # Rows whose centres (r + 0.5) lie in [ymin, ymax].
+    r0 = max((np.int64(ymin) - HALF_PIXEL + SUBPIXEL - 1) // SUBPIXEL, 0)
+    r1 = min((np.int64(ymax) - HALF_PIXEL) // SUBPIXEL, height - 1)
+    if r1 < r0:
+        return np.int64(1), np.int64(0)
+    return r0 // band_rows, r1 // band_rows
+
+
+@njit(cache=True, parallel=True)
+def _bin_count(sub_y, sub_tri, height, band_rows, chunk_count):
+    """chunk_count[c, b]: sub-triangles of chunk c (SETUP_CHUNK rows) overlapping band b."""
+    n = sub_y.shape[0]
+    for c in prange(chunk_count.shape[0]):
+        for s in range(c * SETUP_CHUNK, min((c + 1) * SETUP_CHUNK, n)):
+            if sub_tri[s] >= 0:
+                first, last = _band_range(sub_y, s, height, band_rows)
+                for b in range(first, last + 1):
+                    chunk_count[c, b] += 1
+
+
+@njit(cache=True, parallel=True)
+def _bin_fill(sub_y, sub_tri, height, band_rows, chunk_fill, items):
+    """Write each chunk's sub-triangles from its per-band start ``chunk_fill[c, b]`` on."""
+    n = sub_y.shape[0]
+    for c in prange(chunk_fill.shape[0]):
+        fill = chunk_fill[c]
+        for s in range(c * SETUP_CHUNK, min((c + 1) * SETUP_CHUNK, n)):
+            if sub_tri[s] >= 0:
+                first, last = _band_range(sub_y, s, height, band_rows)
+                for b in range(first, last + 1):
+                    items[fill[b]] = s
+                    fill[b] += 1
+
+
+@njit(cache=True)
+def _bin_offsets(chunk_count, band_start):
+    """Band starts (band_start[b]) and each chunk's start within each band, in place of its
+    count: band b lists chunk 0's sub-triangles, then chunk 1's, ... (input order)."""
+    n_chunks, n_bands = chunk_count.shape
+    total = 0
+    for b in range(n_bands):
+        band_start[b] = total
+        for c in range(n_chunks):
+            k = chunk_count[c, b]
+            chunk_count[c, b] = total
+            total += k
+    band_start[n_bands] = total
+
+
+def bin_sub_triangles(subs: SubTriangles, height: int, band_rows: int):
+    """(band_start, items): band b of ``band_rows`` rows draws sub-triangles
+    ``items[band_start[b]:band_start[b + 1]]``, in input order (empty slots left out)."""
+    n_bands = (height + band_rows - 1) // band_rows
+    n_chunks = (subs.tri.shape[0] + SETUP_CHUNK - 1) // SETUP_CHUNK
+    chunk_count = np.zeros((n_chunks, n_bands), dtype=np.int64)
+    _bin_count(subs.y, subs.tri, height, band_rows, chunk_count)
+    band_start = np.empty(n_bands + 1, dtype=np.int64)
+    _bin_offsets(chunk_count, band_start)
+    items = np.empty(band_start[n_bands], dtype=np.int64)
+    _bin_fill(subs.y, subs.tri, height, band_rows, chunk_count, items)
+    return band_start, items
