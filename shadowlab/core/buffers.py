@@ -21,7 +21,8 @@ from numba import njit, prange
 from ..vocab.constants import LIGHT_TYPES, MAX_SIDE
 from ..vocab.errors import ParameterError, show
 from .memory import RASTER_BYTES_PER_TRIANGLE, available_memory_bytes, check_bytes
-from .raster import TARGET_BYTES_PER_PIXEL, RasterResult, check_matrix, check_triangles, rasterize, rasterize_into
+from .raster import (MAP_DTYPES, OPTIONAL_MAPS, TARGET_BYTES_PER_PIXEL, RasterResult, check_maps, check_matrix,
+                     check_triangles, empty_map, rasterize, rasterize_into)
 from .scene import Scene
 
 # interpolate's barycentric products are of two clip-space coordinates: each stays below this.
@@ -51,6 +52,8 @@ class ShadowMap:
     depth: window depth in [0, 1] of the nearest surface, 1.0 where nothing was drawn.
     second_depth: window depth of the second-nearest surface, 1.0 where fewer than two.
     linear_depth: distance along the light's view axis (world units) of the nearest surface, +inf if none.
+    triangle_id: int32 index into ``scene.triangles()`` of the nearest surface, -1 if none.
+    second_depth, linear_depth and triangle_id are None when render_shadow_map's ``maps`` left them out.
     light_view: (F, 4, 4) view_from_world of each face; light_proj: (4, 4) clip_from_view.
     """
 
@@ -82,6 +85,9 @@ class ShadowMap:
         them: the premise of second-depth shadow mapping) but are not watertight."""
         if self.triangle_mesh_id is None or not self.mesh_names:
             return ()
+        if self.triangle_id is None or self.second_depth is None:
+            raise ParameterError("ShadowMap.open_casters needs the triangle_id and second_depth maps "
+                                 "(render_shadow_map's maps left them out)")
         names, watertight = tuple(self.mesh_names), tuple(self.mesh_watertight)
         mesh_of = np.ascontiguousarray(self.triangle_mesh_id)
         tid = np.asarray(self.triangle_id)
@@ -179,10 +185,21 @@ def check_memory(width, height, resolution, faces, triangles=0, technique=None):
                 available_memory_bytes())
 
 
-def render_shadow_map(scene: Scene) -> ShadowMap:
-    """Rasterize the scene from the light: depth, second depth and linear depth per texel."""
+def render_shadow_map(scene: Scene, *, maps=OPTIONAL_MAPS, out: ShadowMap | None = None) -> ShadowMap:
+    """Rasterize the scene from the light: depth, second depth, linear depth and triangle id per texel.
+
+    Args:
+        scene: the scene.
+        maps: which optional maps (``OPTIONAL_MAPS``: second_depth, linear_depth, triangle_id)
+            to make; the others are None in the result (and the kept ones identical). Default:
+            all, which every technique and :attr:`ShadowMap.open_casters` can use.
+        out: a ShadowMap of the same light size and faces whose arrays are reused (overwritten)
+            for the maps made: no allocation, for callers rendering the light pass repeatedly.
+    Raises ParameterError on a bad scene, map name or ``out``; ResourceError if it would not fit.
+    """
     if not isinstance(scene, Scene):
         raise ParameterError(f"render_shadow_map expects a Scene, got {type(scene).__name__}")
+    keep = check_maps(maps)
     light = scene.light
     tris = check_triangles(scene.triangles())
     check_memory(scene.camera.width, scene.camera.height, light.resolution, light.faces, len(tris))
@@ -190,11 +207,12 @@ def render_shadow_map(scene: Scene) -> ShadowMap:
     proj = check_matrix("the light's clip_from_view", light.clip_from_view)
     r, faces = light.resolution, light.faces
     # Every face is rasterized straight into its slice of the (F, R, R) maps: no copies.
-    maps = RasterResult(np.empty((faces, r, r), dtype=np.float32), np.empty((faces, r, r), dtype=np.float32),
-                        np.empty((faces, r, r), dtype=np.float32), np.empty((faces, r, r), dtype=np.int32))
+    maps = RasterResult(*(_map_array(out, name, (faces, r, r)) if name == "depth" or name in keep else None
+                          for name in RasterResult._fields))
     for face, view in enumerate(views):
         rasterize_into(tris, check_matrix("the light's view_from_world", view), proj,
-                       RasterResult(*(a[face] for a in maps)))
+                       RasterResult(*(empty_map(MAP_DTYPES[name]) if a is None else a[face]
+                                      for name, a in zip(RasterResult._fields, maps))))
     return ShadowMap(
         depth=maps.depth, second_depth=maps.second_depth, linear_depth=maps.linear_depth,
         triangle_id=maps.triangle_id,
@@ -203,6 +221,21 @@ def render_shadow_map(scene: Scene) -> ShadowMap:
         angular_size_deg=light.angular_size_deg, triangle_mesh_id=scene.triangle_mesh_id(),
         mesh_names=tuple(m.name for m in scene.meshes), mesh_watertight=tuple(m.watertight for m in scene.meshes),
         scene_digest=scene.digest)
+
+
+def _map_array(out, name, shape) -> np.ndarray:
+    """The (F, R, R) array for map ``name``: ``out``'s if given (checked), else a new one."""
+    dtype = MAP_DTYPES[name]
+    if out is None:
+        return np.empty(shape, dtype=dtype)
+    if not isinstance(out, ShadowMap):
+        raise ParameterError(f"out must be a ShadowMap, got {type(out).__name__}")
+    a = getattr(out, name)
+    if not isinstance(a, np.ndarray) or a.shape != shape or a.dtype != dtype or not a.flags.c_contiguous or \
+            not a.flags.writeable:
+        raise ParameterError(f"out.{name} must be a writeable C-contiguous {np.dtype(dtype).name} array of shape "
+                             f"{shape} to be reused, got {getattr(a, 'dtype', type(a).__name__)} {np.shape(a)}")
+    return a
 
 
 @njit(cache=True)
@@ -224,15 +257,22 @@ def _caster_meshes(triangle_id, second_depth, triangle_mesh_id, n_meshes):
 
 @njit(cache=True, parallel=True)
 def _interpolate_kernel(tri_id, triangles, corner_normals, clip_from_world, eye, width, height,
-                        position, normal, geometric_normal):
-    """Perspective-correct attributes of the visible triangle at each pixel centre.
+                        position, normal, geometric_normal, materials, mask, mesh_id, albedo):
+    """Perspective-correct attributes of the visible triangle at each pixel centre (zeros on
+    background: the outputs need not be cleared).
 
     The barycentrics come from the clip-space vertices directly (homogeneous 2D
     rasterization): b is orthogonal to (x_i - x w_i) and (y_i - y w_i), normalised to sum 1,
     so it is the point of the triangle that projects onto the pixel centre.
+    With a non-empty ``mask`` (H, W) the same pass fills the materials too (:func:`_material_row`
+    with ``materials`` = (triangle_mesh_id, albedos)).
     """
     m = clip_from_world
+    with_materials = mask.shape[0] != 0
+    triangle_mesh_id, albedos = materials
     for row in prange(height):
+        if with_materials:
+            _material_row(tri_id, triangle_mesh_id, albedos, mask, mesh_id, albedo, row)
         y_ndc = 1.0 - 2.0 * (row + 0.5) / height
         # Neighbouring pixels mostly see the same triangle: keep its clip-space vertices.
         last = -1
@@ -241,6 +281,10 @@ def _interpolate_kernel(tri_id, triangles, corner_normals, clip_from_world, eye,
         for col in range(width):
             t = tri_id[row, col]
             if t < 0:
+                for k in range(3):
+                    position[row, col, k] = 0.0
+                    normal[row, col, k] = 0.0
+                    geometric_normal[row, col, k] = 0.0
                 continue
             p0, p1, p2 = triangles[t, 0], triangles[t, 1], triangles[t, 2]
             if t != last:
@@ -303,6 +347,12 @@ def interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_fr
         (position, normal, geometric_normal), each (H, W, 3) float32; zeros on background.
     Raises ParameterError on arguments the kernel cannot index (ids beyond ``triangles``).
     """
+    return _interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_from_view, None)[:3]
+
+
+def _interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_from_view, materials):
+    """:func:`interpolate`; with ``materials`` = (triangle_mesh_id (T,) int32, albedos (M, 3)) it
+    also returns the coverage mask, mesh id and albedo (H, W[, 3]) from the same pass, else Nones."""
     tid = np.asarray(triangle_id) if isinstance(triangle_id, np.ndarray) else None
     if tid is None or tid.ndim != 2 or tid.dtype.kind not in "iu" or not (1 <= min(tid.shape) and
                                                                            max(tid.shape) <= MAX_SIDE):
@@ -329,19 +379,37 @@ def interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_fr
                              "barycentric products")
     eye = np.linalg.inv(view)[:3, 3].copy()
     check_bytes(height * width * 36, f"the interpolated attributes of a {width}x{height} image")
-    position = np.zeros((height, width, 3), dtype=np.float32)
-    normal = np.zeros((height, width, 3), dtype=np.float32)
-    geometric_normal = np.zeros((height, width, 3), dtype=np.float32)
+    # Written whole by the kernel (zeros on background), in parallel: no clearing pass.
+    position = np.empty((height, width, 3), dtype=np.float32)
+    normal = np.empty((height, width, 3), dtype=np.float32)
+    geometric_normal = np.empty((height, width, 3), dtype=np.float32)
     tid = np.ascontiguousarray(tid, dtype=np.int32)
+    if materials is None:
+        materials = (np.empty(0, dtype=np.int32), np.empty((0, 3), dtype=np.float32))
+        mask, mesh_id, albedo = (np.empty((0, 0), dtype=np.bool_), np.empty((0, 0), dtype=np.int32),
+                                 np.empty((0, 0, 3), dtype=np.float32))
+        outputs = (None, None, None)
+    else:
+        materials = (np.ascontiguousarray(materials[0], dtype=np.int32),
+                     np.ascontiguousarray(materials[1], dtype=np.float32))
+        mask = np.empty((height, width), dtype=np.bool_)
+        mesh_id = np.empty((height, width), dtype=np.int32)
+        albedo = np.empty((height, width, 3), dtype=np.float32)
+        outputs = (mask, mesh_id, albedo)
     if tris.shape[0]:
         _interpolate_kernel(tid, tris, normals, clip_from_world, eye, width, height, position, normal,
-                            geometric_normal)
+                            geometric_normal, materials, mask, mesh_id, albedo)
+    else:
+        position[:], normal[:], geometric_normal[:] = 0.0, 0.0, 0.0
+        if mask.size:
+            mask[:], mesh_id[:], albedo[:] = False, -1, 0.0
+    if tris.shape[0]:
         bad = _first_non_finite(tid, position, normal, geometric_normal)
         if bad >= 0:
             raise ParameterError(f"pixel (row {bad // width}, col {bad % width}): its triangle does not project onto "
                                  f"it (ids must come from rasterize with the same matrices): its position is not "
                                  f"finite")
-    return position, normal, geometric_normal
+    return (position, normal, geometric_normal) + outputs
 
 
 @njit(cache=True)
@@ -358,18 +426,17 @@ def _first_non_finite(tri_id, position, normal, geometric_normal):
     return -1
 
 
-@njit(cache=True, parallel=True)
-def _material_kernel(tri_id, triangle_mesh_id, albedos, mask, mesh_id, albedo):
-    """Coverage mask, mesh id and albedo of each pixel from its triangle id (-1 / 0 on background)."""
-    height, width = tri_id.shape
-    for row in prange(height):
-        for col in range(width):
-            t = tri_id[row, col]
-            mask[row, col] = t >= 0
-            m = triangle_mesh_id[t] if t >= 0 else -1
-            mesh_id[row, col] = m
-            for k in range(3):
-                albedo[row, col, k] = albedos[m, k] if m >= 0 else 0.0
+@njit(cache=True)
+def _material_row(tri_id, triangle_mesh_id, albedos, mask, mesh_id, albedo, row):
+    """Coverage mask, mesh id and albedo of each pixel of ``row`` from its triangle id (-1 / 0 on
+    background)."""
+    for col in range(tri_id.shape[1]):
+        t = tri_id[row, col]
+        mask[row, col] = t >= 0
+        m = triangle_mesh_id[t] if t >= 0 else -1
+        mesh_id[row, col] = m
+        for k in range(3):
+            albedo[row, col, k] = albedos[m, k] if m >= 0 else 0.0
 
 
 def render_gbuffer(scene: Scene) -> GBuffer:
@@ -380,12 +447,10 @@ def render_gbuffer(scene: Scene) -> GBuffer:
     tris = scene.triangles()
     check_memory(cam.width, cam.height, scene.light.resolution, scene.light.faces, len(tris))
     view, proj = cam.view_from_world, cam.clip_from_view
-    raster = rasterize(tris, view, proj, cam.width, cam.height)
-    position, normal, geometric_normal = interpolate(raster.triangle_id, tris, scene.corner_normals(), view, proj)
-    mask = np.empty((cam.height, cam.width), dtype=np.bool_)
-    mesh_id = np.empty((cam.height, cam.width), dtype=np.int32)
-    albedo = np.empty((cam.height, cam.width, 3), dtype=np.float32)
-    _material_kernel(raster.triangle_id, scene.triangle_mesh_id(), scene.albedos(), mask, mesh_id, albedo)
+    # The camera pass has no use for the second-nearest depth.
+    raster = rasterize(tris, view, proj, cam.width, cam.height, maps=("linear_depth", "triangle_id"))
+    position, normal, geometric_normal, mask, mesh_id, albedo = _interpolate(
+        raster.triangle_id, tris, scene.corner_normals(), view, proj, (scene.triangle_mesh_id(), scene.albedos()))
     return GBuffer(position=position, normal=normal, geometric_normal=geometric_normal, albedo=albedo,
                    depth=raster.depth, linear_depth=raster.linear_depth, triangle_id=raster.triangle_id,
                    mesh_id=mesh_id, mask=mask, eye=np.asarray(cam.eye, dtype=np.float64),

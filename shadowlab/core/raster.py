@@ -43,6 +43,11 @@ BAND_ROWS = 16
 SMALL_SPAN = 16
 
 
+# The maps a pass may leave out (the depth is always made), and every map's dtype.
+OPTIONAL_MAPS = ("second_depth", "linear_depth", "triangle_id")
+MAP_DTYPES = {"depth": np.float32, "second_depth": np.float32, "linear_depth": np.float32, "triangle_id": np.int32}
+
+
 class RasterResult(NamedTuple):
     """What one rasterization pass produces, all (H, W) with row 0 at the top (the kernel's
     render targets, a Numba record).
@@ -52,6 +57,7 @@ class RasterResult(NamedTuple):
     linear_depth: float32 view-space distance along the view axis (-z_view, world units) of
         the nearest surface, +inf where nothing was drawn.
     triangle_id: int32 index of the nearest triangle in the input, -1 where nothing was drawn.
+    An optional map (OPTIONAL_MAPS) the caller left out is None.
     """
 
     depth: np.ndarray
@@ -291,8 +297,26 @@ def _check_projection(m, proj, tris):
                              f"(P22 = {proj[2, 2]:g}, P32 = {proj[3, 2]:g})")
 
 
+def check_maps(maps, optional=OPTIONAL_MAPS) -> tuple:
+    """The optional maps a caller asks for: a subset of ``optional`` (order and repeats do not
+    matter; "depth" is always made and may be named), as a tuple in ``optional``'s order."""
+    if isinstance(maps, str) or not hasattr(maps, "__iter__"):
+        raise ParameterError(f"maps must be a sequence of map names from depth, {', '.join(optional)}, "
+                             f"got {show(maps)}")
+    names = list(maps)
+    for name in names:
+        if not isinstance(name, str) or (name != "depth" and name not in optional):
+            raise ParameterError(f"maps: unknown map {show(name)}; choose from depth, {', '.join(optional)}")
+    return tuple(name for name in optional if name in names)
+
+
+def empty_map(dtype) -> np.ndarray:
+    """The (0, 0) array that tells the kernel not to keep a map."""
+    return np.empty((0, 0), dtype=dtype)
+
+
 def rasterize(triangles: np.ndarray, view_from_world: np.ndarray, clip_from_view: np.ndarray,
-              width: int, height: int) -> RasterResult:
+              width: int, height: int, *, maps=OPTIONAL_MAPS) -> RasterResult:
     """Rasterize a world-space triangle soup into a (height, width) z-buffer.
 
     Args:
@@ -302,6 +326,9 @@ def rasterize(triangles: np.ndarray, view_from_world: np.ndarray, clip_from_view
         clip_from_view: 4x4 gluPerspective or glOrtho projection to OpenGL clip space; its
             third and fourth rows also turn window depth back into linear depth.
         width, height: image size in pixels.
+        maps: which of the optional maps (``OPTIONAL_MAPS``: second_depth, linear_depth,
+            triangle_id) to make; the others are None in the result (the kept ones are the
+            same whatever is left out). Default: all.
 
     Returns:
         A :class:`RasterResult`; ``triangle_id`` indexes ``triangles``.
@@ -310,22 +337,23 @@ def rasterize(triangles: np.ndarray, view_from_world: np.ndarray, clip_from_view
     """
     tris = check_triangles(triangles)
     width, height = check_side("width", width), check_side("height", height)
+    keep = check_maps(maps)
     if tris.shape[0] > MAX_TRIANGLES:
         raise ParameterError(f"at most {MAX_TRIANGLES} triangles (int32 ids), got {tris.shape[0]}")
     view = check_matrix("view_from_world", view_from_world)
     proj = check_matrix("clip_from_view", clip_from_view)
     check_bytes(width * height * TARGET_BYTES_PER_PIXEL + tris.shape[0] * SETUP_BYTES_PER_TRIANGLE,
                 f"a {width}x{height} rasterization of {tris.shape[0]:,} triangles")
-    target = RasterResult(np.empty((height, width), dtype=np.float32), np.empty((height, width), dtype=np.float32),
-                          np.empty((height, width), dtype=np.float32), np.empty((height, width), dtype=np.int32))
+    target = RasterResult(*(np.empty((height, width), dtype=MAP_DTYPES[name]) if name == "depth" or name in keep
+                            else empty_map(MAP_DTYPES[name]) for name in RasterResult._fields))
     rasterize_into(tris, view, proj, target)
-    return target
+    return RasterResult(*(a if name == "depth" or name in keep else None for name, a in zip(RasterResult._fields, target)))
 
 
 def rasterize_into(tris: np.ndarray, view: np.ndarray, proj: np.ndarray, target: RasterResult) -> None:
-    """:func:`rasterize` into the (H, W) C-contiguous arrays of ``target`` (cleared here);
-    ``tris`` (T, 3, 3) and the matrices as :func:`check_triangles` and :func:`check_matrix`
-    return them."""
+    """:func:`rasterize` into the (H, W) C-contiguous arrays of ``target`` (cleared here; an
+    optional map given as an :func:`empty_map` is not kept); ``tris`` (T, 3, 3) and the
+    matrices as :func:`check_triangles` and :func:`check_matrix` return them."""
     height, width = target.depth.shape
     m = proj @ view
     _check_projection(m, proj, tris)
