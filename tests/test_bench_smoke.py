@@ -62,7 +62,7 @@ def test_results_structure(quick_run):
         entry = run["scenes"][name]
         assert entry["gate"]["passed"]
         times = entry["times"]
-        expected = {"light", "light_raster", "gbuffer"} | {f"{t}:{k}" for t in bench.TECHNIQUE_CASES
+        expected = {"light", "light_lean", "light_raster", "gbuffer"} | {f"{t}:{k}" for t in bench.TECHNIQUE_CASES
                                                            for k in ("kernel", "camera")}
         assert set(times) == expected
         for item, tv in times.items():

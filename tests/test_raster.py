@@ -8,6 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shadowlab.core.raster import rasterize
+from shadowlab.vocab.errors import ParameterError
 from shadowlab.vocab.transforms import look_at, ortho, perspective
 
 from naive import naive_rasterize
@@ -182,3 +183,36 @@ def test_empty_input_and_sliver():
     assert (r.triangle_id == -1).all() and (r.depth == 1.0).all() and np.isinf(r.linear_depth).all()
     sliver = np.array([[[-1.0, 0.0, 0.0], [1.0, 1e-7, 0.0], [1.0, 0.0, 0.0]]])
     assert_matches_naive(sliver, VIEW, PROJ, 12, 9)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(st.tuples(st.integers(0, 88), st.integers(0, 24)),
+                          st.tuples(st.integers(0, 88), st.integers(0, 24)),
+                          st.tuples(st.integers(0, 88), st.integers(0, 24))), min_size=1, max_size=5))
+def test_wide_and_narrow_triangles_match_naive(tris_2d):
+    """Bounding boxes from 0 to 44 columns wide: both row-span methods (the box scan of narrow
+    triangles, the edge crossings of wide ones) against brute force, fill-rule ties included."""
+    width, height = 44, 12
+    proj = ortho(0.0, width, 0.0, height, -1.0, 1.0)
+    tris = [[[x * 0.5, height - y * 0.5, -0.1 * (k % 3) - 0.05] for x, y in t] for k, t in enumerate(tris_2d)]
+    assert_matches_naive(np.array(tris), np.eye(4), proj, width, height)
+
+
+@pytest.mark.parametrize("maps", [(), ("second_depth",), ("linear_depth",), ("triangle_id",),
+                                  ("depth", "linear_depth", "triangle_id")])
+def test_left_out_maps_do_not_change_the_kept_ones(maps):
+    sphere = trimesh.creation.icosphere(subdivisions=3, radius=1.0)
+    tris = np.concatenate([sphere.vertices[sphere.faces], sphere.vertices[sphere.faces] * 0.5 + 0.3])
+    full = rasterize(tris, VIEW, PROJ, 64, 48)
+    part = rasterize(tris, VIEW, PROJ, 64, 48, maps=maps)
+    for name in full._fields:
+        if name == "depth" or name in maps:
+            np.testing.assert_array_equal(getattr(part, name), getattr(full, name))
+        else:
+            assert getattr(part, name) is None
+
+
+@pytest.mark.parametrize("maps", ["depth", ["colour"], [1], None])
+def test_bad_maps_are_refused(maps):
+    with pytest.raises(ParameterError, match="maps"):
+        rasterize(np.zeros((0, 3, 3)), VIEW, PROJ, 8, 6, maps=maps)

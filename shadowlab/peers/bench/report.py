@@ -15,10 +15,10 @@ from .reference import reference_markdown, reference_summary_lines
 from .scenes import scene_order
 from .timing import GATE_DEPTH_TOL, MEGA, TECHNIQUE_CASES, median
 
-# Targets of issue 5 (shadowlab / llvmpipe time ratio upper bounds).
+# Targets of issues 5 and 15 (shadowlab / llvmpipe time ratio upper bounds).
 TARGETS = {
-    ("heavy", "light"): 1.0, ("heavy", "gbuffer"): 1.0,
-    ("small", "light"): 1.5, ("small", "gbuffer"): 1.5,
+    ("heavy", "light"): 0.8, ("heavy", "gbuffer"): 0.8, ("heavy", "hard:camera"): 0.8,  # issue 15
+    ("small", "light"): 1.0, ("small", "gbuffer"): 1.0, ("small", "hard:camera"): 1.0,  # issue 15
     ("heavy", "pcf5:kernel"): 0.5, ("heavy", "pcss:kernel"): 0.5,
     ("small", "pcf5:kernel"): 0.5, ("small", "pcss:kernel"): 0.5,
 }
@@ -27,6 +27,7 @@ FIRST_RENDER_TARGET_S = 2.0
 
 ITEM_LABELS = {
     "light": "light pass", "light_raster": "light raster (rasterize only; GL: light pass)",
+    "light_lean": "light pass, GL's two maps (depth + linear depth) into reused arrays",
     "gbuffer": "camera G-buffer",
     "hard:kernel": "hard (kernel)", "bias:kernel": "bias (kernel)", "pcf5:kernel": "PCF 5x5 (kernel)",
     "pcss:kernel": "PCSS 32+64 (kernel)", "hard:camera": "camera + hard", "bias:camera": "camera + bias",

@@ -33,6 +33,8 @@ TECHNIQUE_CASES = {
     "pcf5": ("pcf", {"size": 5}),
     "pcss": ("pcss", {"blocker_samples": 32, "filter_samples": 64}),
 }
+# The optional maps of the "light_lean" item: GL's light pass writes depth and linear depth only.
+LEAN_MAPS = ("linear_depth",)
 # Techniques whose visibility the gate compares.
 GATE_TECHNIQUES = ("hard", "pcf5")
 
@@ -152,21 +154,26 @@ def time_scene(scene, gl, geom, repeats: int, warmup: int) -> dict:
     """Interleaved A (shadowlab) / B (llvmpipe) timings of every pass and technique.
 
     Returns {item: {"shadowlab": [s...], "llvmpipe": [s...]}} with ``repeats`` values each,
-    plus "light_raster" (shadowlab's ``rasterize`` alone, the light pass's kernel).
+    plus "light_raster" (shadowlab's ``rasterize`` alone, the light pass's kernel) and
+    "light_lean" (``render_shadow_map`` making GL's two maps only, depth and linear depth, into
+    the previous round's arrays: what GL's timed draw writes, without allocation).
     """
 
     cam = scene.camera
     view, proj, res = light_matrices(scene)
     tris = scene.triangles()
-    items = ["light", "light_raster", "gbuffer"] + [f"{k}:{kind}" for k in TECHNIQUE_CASES
-                                                    for kind in ("kernel", "camera")]
+    items = ["light", "light_lean", "light_raster", "gbuffer"] + [f"{k}:{kind}" for k in TECHNIQUE_CASES
+                                                                  for kind in ("kernel", "camera")]
     times = {k: {"shadowlab": [], "llvmpipe": []} for k in items}
+    lean = None  # the light pass with GL's outputs only, rendered into the previous round's arrays
     for rnd in range(warmup + repeats):
         record = {k: {} for k in items}
         sm, record["light"]["shadowlab"] = timed(render_shadow_map, scene)
         t = {}
         glsm = gl.light_pass(geom, view, proj, res, light=scene.light, timings=t)
         record["light"]["llvmpipe"] = t["light_s"]
+        lean, record["light_lean"]["shadowlab"] = timed(render_shadow_map, scene, maps=LEAN_MAPS, out=lean)
+        record["light_lean"]["llvmpipe"] = t["light_s"]
         _, record["light_raster"]["shadowlab"] = timed(rasterize, tris, view, proj, res, res)
         # The kernel-to-kernel comparison: GL's light draw excludes allocation and clears too.
         record["light_raster"]["llvmpipe"] = t["light_s"]
