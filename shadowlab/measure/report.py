@@ -248,7 +248,7 @@ def run_compare(scene, runs, samples: int = 256, seed: int = 0, progress: bool =
         params = {} if engine is not None else scene.technique_params(run.technique, run.params)
         faces = engine.caster_faces if engine is not None else "both"
         if faces not in maps:
-            maps[faces] = render_shadow_map(scene, faces=faces)
+            maps[faces] = render_light(scene, faces=faces)
         run_sm = maps[faces]
         if run.technique not in warmed:
             _warm_up(gb, run_sm, run.technique, params)
