@@ -243,3 +243,22 @@ def test_picture_colours_and_legend():
     assert np.abs(img[0, 3].astype(int) - as8(aliasing.NO_RECEIVER_RGB)).max() <= 1
     legend = img[3:]
     assert (legend.sum(axis=-1) < 200).sum() > 50  # the labels are drawn in black
+
+
+def test_render_pictures_writes_the_aliasing_picture_of_its_buffers(tmp_path):
+    import json
+
+    import imageio.v3 as iio
+
+    from shadowlab import cli
+
+    doc = {"camera": {"eye": [3, 4, 5], "target": [0, 0, 0], "width": 64, "height": 40},
+           "light": spot([1, 5, 1], resolution=64),
+           "meshes": [{"primitive": "plane", "size": 8}, {"primitive": "box", "extents": [1, 1, 1]}]}
+    path = tmp_path / "scene.json"
+    path.write_text(json.dumps(doc))
+    assert cli.main(["render", str(path), "--pictures", "--out", str(tmp_path / "out")]) == 0
+    scene = scene_from_dict(doc)
+    gb, sm = buffers(scene)
+    expected = aliasing.aliasing_picture(aliasing.aliasing_map(gb, sm))
+    assert np.array_equal(iio.imread(tmp_path / "out" / "aliasing.png"), expected)
