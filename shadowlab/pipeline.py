@@ -122,7 +122,7 @@ def write_render(out_dir, scene: Scene, sm, gb, vis, image, info, pictures: bool
                          to_srgb8(np.where(gb.mask[..., None], (gb.position - lo) / span, 0.0)))
             put.save_png("gbuffer_mask.png", (gb.mask * 255).astype(np.uint8))
             put.save_png("visibility.png", to_srgb8(vis))
-            put.save_png("aliasing.png", aliasing_picture(aliasing_map(gb, sm)))
+            put.save_png("aliasing.png", aliasing_picture(aliasing_map(gb, sm, cascade_index if cascaded else None)))
         put.save_json("meta.json", meta_for(scene, info))
     return put.paths
 

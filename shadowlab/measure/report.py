@@ -57,7 +57,7 @@ from ..vocab.errors import ParameterError, SceneError
 from ..vocab.params import TECHNIQUE_PARAMS, check_params, check_seed
 from ..core.scene import describe_camera, describe_light
 from ..core.buffers import render_gbuffer
-from ..core.cascaded import render_light
+from ..core.cascaded import CascadedShadowMap, render_light, select_cascades
 from ..core.techniques import visibility
 from ..core.engine_filter import load_preset, preset_names
 from ..core.files import OutputSet
@@ -233,7 +233,7 @@ def run_compare(scene, runs, samples: int = 256, seed: int = 0, progress: bool =
     contact_kwargs, contact_note = metrics.contact_setup(scene, gb, caster_name, receiver_name)
 
     # Perspective aliasing per cascade (a light without cascades: one, 0) on compare's pixels.
-    cascade_index = None
+    cascade_index = select_cascades(gb, sm).index if isinstance(sm, CascadedShadowMap) else None
     ratio, aliasing = measured_aliasing(gb, sm, cascade_index)
     results = []
     iterator = runs

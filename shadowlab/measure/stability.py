@@ -45,7 +45,8 @@ import numpy as np
 from ..vocab.constants import HARD_TECHNIQUES
 from ..vocab.errors import ParameterError, SceneError
 from ..vocab.params import check_params, check_seed
-from ..core.buffers import GBuffer, render_gbuffer, render_shadow_map
+from ..core.buffers import GBuffer, render_gbuffer
+from ..core.cascaded import render_light
 from ..core.scene import Scene, describe_light
 from ..core.shading import shade, to_srgb8
 from ..core.techniques import visibility
@@ -173,7 +174,7 @@ def _thumb_marked(image8, flicker, seen):
 
 
 def _render_frame(scene, technique, params):
-    sm = render_shadow_map(scene)
+    sm = render_light(scene)  # cascades are refitted to each frame's camera
     gb = render_gbuffer(scene)
     vis = visibility(gb, sm, technique, **params)
     return sm, gb, vis
