@@ -23,7 +23,8 @@ import numba
 
 from ..vocab.constants import HARD_TECHNIQUES, __version__
 from ..vocab.errors import ShadowlabError
-from ..core.buffers import render_gbuffer, render_shadow_map
+from ..core.buffers import render_gbuffer
+from ..core.cascaded import render_light
 from ..core.techniques import visibility
 from ..measure import metrics
 from ..measure.raytrace import RayCaster
@@ -130,7 +131,7 @@ def run_group(scene, job, ref) -> list:
     _warm()
     sc = apply_variation(scene, job.variation)
     t0 = time.perf_counter()
-    sm = render_shadow_map(sc)
+    sm = render_light(sc)  # every cascade when the light has them
     t1 = time.perf_counter()
     gb = render_gbuffer(sc)
     t2 = time.perf_counter()
