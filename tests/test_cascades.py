@@ -376,3 +376,31 @@ def test_check_visibility_on_a_cascaded_light_uses_the_cascades(tmp_path, cascad
     np.save(theirs, sl.visibility(gb, dataclasses.replace(single, scene_digest=None), "pcf"))
     res = run_check(scene, theirs, technique="pcf", kind="visibility", reference_samples=0, out_dir=tmp_path / "c")
     assert not res.agree and res.report["where"]["outside_light_frustum"]["pixels"] > 0
+
+
+def _moved(scene, shift):
+    cam = dataclasses.replace(scene.camera, eye=scene.camera.eye + shift, target=scene.camera.target + shift)
+    moved = copy.copy(scene)
+    moved.camera = cam
+    moved.__dict__.pop("digest", None)
+    return moved
+
+
+@pytest.mark.parametrize("stabilize", [True, False])
+def test_stabilized_maps_move_by_whole_texels_with_a_sideways_dolly(stabilize):
+    """Each cascade's map after a sideways camera move is the map before, moved by whole texels
+    (stabilized; the same texels hold the same depths), and not so when unstabilized."""
+    scene = sl.scene_from_dict(doc_with(stabilize=stabilize))
+    before = render_light(scene)
+    after = render_light(_moved(scene, np.array([0.37, 0.0, 0.11])))
+    for i in range(before.count):
+        step = (before.light_view[i, :2, 3] - after.light_view[i, :2, 3]) / before.texel_world_sizes[i]
+        dc, dr = (int(round(step[0])), -int(round(step[1])))  # +x moves columns, +y moves rows up
+        r = before.resolution
+        a = before.depth[i][max(dr, 0):r + min(dr, 0), max(dc, 0):r + min(dc, 0)]
+        b = after.depth[i][max(-dr, 0):r + min(-dr, 0), max(-dc, 0):r + min(-dc, 0)]
+        same = np.mean(a == b)
+        if stabilize:
+            assert np.allclose(step, np.round(step), atol=1e-6) and same > 0.999, (i, step, same)
+        else:
+            assert same < 0.99, (i, step, same)
