@@ -221,3 +221,24 @@ def test_hull_exit():
     assert metrics._hull_exit(square) == pytest.approx(1.0)
     diamond = np.array([[0, -1], [2, 0], [0, 1], [-2, 0]], float)
     assert metrics._hull_exit(diamond) == pytest.approx(2.0)
+
+
+def test_auto_profile_line_stays_inside_the_pixel_centres():
+    """A candidate line ending between the last pixel centre and the image border (row 179.8
+    of 180) is skipped: every line auto_profile_line returns passes check_line."""
+    import json
+    from pathlib import Path
+
+    from shadowlab.core.buffers import render_gbuffer
+    from shadowlab.measure.reference import reference_visibility
+
+    path = Path(__file__).resolve().parents[1] / "examples" / "cascades.json"
+    doc = json.loads(path.read_text())
+    doc["camera"].update(width=320, height=180)
+    doc["light"]["resolution"] = 256
+    scene = scene_from_dict(doc)
+    gb = render_gbuffer(scene)
+    ref = reference_visibility(scene, gb, samples=4)
+    line = metrics.auto_profile_line(ref, gb)
+    assert line is not None
+    assert metrics.check_line(line, ref.shape) == line

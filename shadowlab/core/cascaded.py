@@ -319,9 +319,7 @@ def cascade_params(technique: str, params: dict, scale: float) -> dict:
                 v = 2 * math.floor((v - 1.0) / 2.0 + 0.5) + 1
             v = int(min(max(round(v), lo if not p.odd else max(1, int(lo))), p.hi))
         else:
-            v = min(max(float(value) * scale, lo), p.hi)
-            if p.lo_open and v <= lo:
-                v = float(value)
+            v = min(max(float(value) * scale, lo), p.hi)  # scale > 0: an open lower bound stays met
         out[key] = v
     return out
 

@@ -259,7 +259,8 @@ def auto_profile_line(reference, gb, half_length_px: int | None = None, stride: 
         dr, dc = gy[r, c] / g, gx[r, c] / g
         p0 = (r - half * dr, c - half * dc)
         p1 = (r + half * dr, c + half * dc)
-        if not (0 <= p0[0] < h and 0 <= p1[0] < h and 0 <= p0[1] < w and 0 <= p1[1] < w):
+        # Pixel centres are at integers: a line must stay within [0, H - 1] x [0, W - 1] (check_line).
+        if not (0 <= p0[0] <= h - 1 and 0 <= p1[0] <= h - 1 and 0 <= p0[1] <= w - 1 and 0 <= p1[1] <= w - 1):
             continue
         dist, vals, pix = profile(ref, gb, (p0, p1))
         meshes = np.unique(gb.mesh_id[pix[:, 0], pix[:, 1]])
