@@ -404,3 +404,24 @@ def test_stabilized_maps_move_by_whole_texels_with_a_sideways_dolly(stabilize):
             assert np.allclose(step, np.round(step), atol=1e-6) and same > 0.999, (i, step, same)
         else:
             assert same < 0.99, (i, step, same)
+
+
+def test_projection_blend_band_weights_follow_the_map_border():
+    """'projection' select with blend: inside the band max(|x_ndc|, |y_ndc|) > 1 - blend of the
+    selected cascade, the weight is (reach - (1 - blend)) / blend and the next cascade holds the point."""
+    scene = sl.scene_from_dict(doc_with(select="projection", blend=0.25))
+    csm, gb = render_light(scene), sl.render_gbuffer(scene)
+    sel = select_cascades(gb, csm)
+    band = sel.weight > 0
+    assert band.sum() > 20
+    for r, c in list(zip(*np.nonzero(band)))[::7]:
+        i = int(sel.index[r, c])
+        p = np.append(gb.position[r, c].astype(np.float64), 1.0)
+        clip = csm.maps[i].light_proj @ csm.maps[i].light_view[0] @ p
+        reach = max(abs(clip[0]), abs(clip[1]))
+        assert sel.weight[r, c] == pytest.approx((reach - 0.75) / 0.25, abs=1e-5)
+        nxt = csm.maps[i + 1].light_proj @ csm.maps[i + 1].light_view[0] @ p
+        assert sel.next[r, c] == i + 1 and max(abs(nxt[0]), abs(nxt[1])) <= 1.0
+    vis = sl.visibility(gb, csm, "pcf")
+    want = _single_on_selected(gb, csm, "pcf", {}, sel)
+    np.testing.assert_allclose(vis, want, atol=2e-7)
