@@ -30,7 +30,7 @@ from shadowlab.sweep.tune import objective_columns
 REPO = Path(__file__).resolve().parents[1]
 SMALL = REPO / "tests" / "data" / "sweep-small.toml"
 DEMO = str(REPO / "examples" / "demo.json")
-SMALL_CELLS = 44
+SMALL_CELLS = 48  # 12 cells per variation: each run adds its default cell (pcss: 32 + 100 taps)
 
 
 def run(spec, out, **kw):
