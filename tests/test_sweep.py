@@ -1,7 +1,7 @@
 """``shadowlab sweep`` / ``tune`` (shadowlab.sweep): SPEC checks, planning, the table, resumption,
 faults, tuning, and the same cells on Dask as in this process (bit-identical metrics).
 
-The small SPEC (tests/data/sweep-small.toml) has 4 variations x 11 cells = 44 cells on
+The small SPEC (tests/data/sweep-small.toml) has 4 variations x 12 cells = 48 cells on
 64 x 48 images with 128^2 shadow maps and 4 reference rays, so one sweep takes about a
 second in this process. The Dask tests (slow) start local clusters of 2 worker processes.
 """
