@@ -232,7 +232,7 @@ def test_an_interrupted_sweep_keeps_its_finished_cells_and_resumes(tmp_path, mon
         run(SMALL, out)
     monkeypatch.undo()
     kept = pd.read_parquet(out / "results.parquet")
-    assert len(kept) == 2 * 11 and not no_temporaries(out)
+    assert len(kept) == 2 * (SMALL_CELLS // 4) and not no_temporaries(out)
     rest = run(SMALL, out)
     assert rest.attrs["computed"] == SMALL_CELLS - 22 and len(rest) == SMALL_CELLS and rest["cell"].is_unique
 
