@@ -234,7 +234,7 @@ def test_an_interrupted_sweep_keeps_its_finished_cells_and_resumes(tmp_path, mon
     kept = pd.read_parquet(out / "results.parquet")
     assert len(kept) == 2 * (SMALL_CELLS // 4) and not no_temporaries(out)
     rest = run(SMALL, out)
-    assert rest.attrs["computed"] == SMALL_CELLS - 22 and len(rest) == SMALL_CELLS and rest["cell"].is_unique
+    assert rest.attrs["computed"] == SMALL_CELLS - 2 * (SMALL_CELLS // 4) and len(rest) == SMALL_CELLS and rest["cell"].is_unique
 
 
 def test_a_cell_that_raises_is_recorded_and_the_sweep_goes_on(inprocess, tmp_path, monkeypatch):
