@@ -21,7 +21,7 @@ from .conventions import Convention
 from .difference import buffer_difference
 from .files import CHANNEL_NAMES
 from .lightcam import describe_changes, light_candidates, map_for_light
-from .msaa import SUBPIXEL, find_shift, matching_sample
+from .msaa import MAX_SHIFT_RENDERS, SUBPIXEL, find_shift, matching_sample
 from .renders import our_buffer, shifted_shadow_map
 
 # A candidate explains a difference when it leaves at most this fraction of it.
@@ -68,9 +68,19 @@ def _shift_cause(kind, shift16, r, what) -> dict:
             "fraction_if_fixed": r["fraction"], "shift_texels": [du, dv]}
 
 
-def _image_shift_causes(kind, samplers, theirs, tolerance, defined, base_fraction) -> list:
+def _image_shift_causes(kind, samplers, theirs, tolerance, defined, base_fraction, progress=False) -> list:
     """A sub-pixel shift of the camera image (to 1/16 px): one MSAA sample, half a pixel or other."""
-    shift, _ = find_shift(samplers.shifted, _score(theirs, tolerance, defined))
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=MAX_SHIFT_RENDERS, desc="searching sub-pixel shifts", unit="render")
+    try:
+        shift, _ = find_shift(samplers.shifted, _score(theirs, tolerance, defined),
+                              None if bar is None else bar.update)
+    finally:
+        if bar is not None:
+            bar.close()
     if shift == (0, 0):
         return []
     r = buffer_difference(theirs, samplers.shifted(*shift), tolerance, defined)
@@ -189,7 +199,7 @@ def _convention_causes(base: Convention, base_fraction: float, fits: list) -> li
 
 def likely_causes(kind, scene, gb, sm, technique, params, theirs, ours, base_result, tolerance, where,
                   convention=None, fits=(), defined=None, samplers=None, sampling=None,
-                  light_given: bool = False) -> list:
+                  light_given: bool = False, progress: bool = False) -> list:
     """Recognisable mistakes that explain most of the difference, best first.
 
     Each is {cause, summary, hint, fraction_if_fixed}: the fraction of pixels that would
@@ -210,7 +220,7 @@ def likely_causes(kind, scene, gb, sm, technique, params, theirs, ours, base_res
         return causes
     # A shift of the camera image (MSAA sample, half a pixel, other) or of the light's map.
     if kind in ("depth", "visibility") and samplers is not None and (sampling is None or sampling.samples == 1):
-        causes += _image_shift_causes(kind, samplers, theirs, tolerance, defined, base_fraction)
+        causes += _image_shift_causes(kind, samplers, theirs, tolerance, defined, base_fraction, progress)
     if kind == "shadow_map" and sm.faces == 1:
         causes += _map_shift_causes(scene, sm, theirs, tolerance, defined, base_fraction)
     if kind == "visibility" and not causes:

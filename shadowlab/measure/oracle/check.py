@@ -164,7 +164,7 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
             when the convention says rows=bottom, else 'd3d'; shading_rate: visibility of an
             MSAA render evaluated once per 'pixel' (default) or per 'sample'.
         their_light: ``--their-light`` file: shadowlab's map is rendered with that light camera.
-        progress: show a progress bar while --auto tries the MSAA resolves.
+        progress: show progress bars while the sub-pixel shifts and --auto's MSAA resolves are tried.
     """
     if kind not in KINDS:
         raise ParameterError(f"unknown --kind '{kind}'{closest(kind, KINDS)}; choose one of {', '.join(KINDS)}")
@@ -272,7 +272,7 @@ def run_check(scene, theirs_path, technique: str = "hard", kind: str = "visibili
     causes = [] if agree else likely_causes(judged, scene, gb, sm, technique, params, theirs, ours, result,
                                             tolerance_for(used), where, convention=used, fits=fits,
                                             defined=defined, samplers=samplers, sampling=sampling,
-                                            light_given=their_light is not None)
+                                            light_given=their_light is not None, progress=progress)
     reference = _reference_quality(scene, gb, judged, technique, theirs, ours, tol, reference_samples, defined)
     excluded = {k: int(_orient(m, used.rows).sum()) for k, m in undefined.items() if m is not None}
 

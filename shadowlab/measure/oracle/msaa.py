@@ -193,15 +193,22 @@ class CameraSamples:
             return np.where(total > 0, out / np.where(total > 0, total, 1.0), plain)
 
 
-def find_shift(render, score) -> tuple:
+# Most renders the search makes: the 5 x 5 grid and two 3 x 3 refinements less their centres.
+MAX_SHIFT_RENDERS = 25 + 8 + 8
+
+
+def find_shift(render, score, progress=None) -> tuple:
     """The sub-pixel shift (du16, dv16) in 1/16 px, within [-8, 8]^2, that minimises
     ``score(render(du16, dv16))`` (a tuple, compared in order): a 5 x 5 grid of step 1/4
-    px, then 3 x 3 grids of steps 1/8 and 1/16 around the best. Returns (shift, its score)."""
+    px, then 3 x 3 grids of steps 1/8 and 1/16 around the best. Returns (shift, its score).
+    ``progress``: called once per render (e.g. a progress bar's update)."""
     scores = {}
 
     def visit(du, dv):
         if max(abs(du), abs(dv)) <= SUBPIXEL // 2 and (du, dv) not in scores:
             scores[(du, dv)] = score(render(du, dv))
+            if progress is not None:
+                progress()
 
     step = COARSE_STEP_16THS
     for du in range(-SUBPIXEL // 2, SUBPIXEL // 2 + 1, step):
