@@ -19,7 +19,7 @@ from shadowlab.cli import main
 from shadowlab.core.buffers import GBuffer, interpolate
 from shadowlab.core.raster import rasterize
 from shadowlab.measure.masks import n_dot_l, outside_light_frustum, valid_pixels
-from shadowlab.measure.oracle import (STANDARD_SAMPLE_POSITIONS, LoadedBuffer, Sampling,
+from shadowlab.measure.oracle import (STANDARD_SAMPLE_POSITIONS, LoadedBuffer, Sampling, their_visibility,
                                       find_shift, fit_near_far, run_check, visibility_from_shaded)
 from shadowlab.measure.oracle.inputs import eight_bit_floor
 from shadowlab.testing import assert_shadows_match
@@ -407,6 +407,24 @@ def test_python_check_and_assert(world):
     assert assert_shadows_match(world["path"], world["pcf"], technique="pcf").agree
     with pytest.raises(ShadowlabError):
         sl.check(scene, world["pcf"], technique="pcf", sideways=True)
+
+
+def test_python_check_of_a_shaded_pair_with_a_mask(world):
+    radiance = lambert(world)
+    lit, unlit = srgb8(radiance * world["pcf"][..., None]), srgb8(radiance)
+    hud = np.zeros(lit.shape[:2], bool)
+    hud[50:60, 20:60] = True  # over the lit floor
+    lit[hud] = (255, 0, 255)  # a HUD drawn over the lit image only
+    kw = dict(kind="shaded", technique="pcf", unshadowed=unlit, buffers=(world["sm"], world["gb"]))
+    assert not sl.check(world["scene"], lit, **kw).agree
+    r = sl.check(world["scene"], lit, mask=~hud, **kw)
+    assert r.agree and r.report["excluded_by"]["mask"] == int(hud.sum())
+    # The same pair as files, as compare --theirs --theirs-kind shaded reads it: NaN where undefined.
+    a, b = save(world, "hud_lit.npy", lit), save(world, "hud_unlit.npy", unlit)
+    vis, info = their_visibility(world["scene"], a, kind="shaded", unshadowed=b, mask=~hud)
+    defined = ~np.isnan(vis)
+    assert info["excluded_pixels"] == int((~defined).sum()) and not defined[hud].any()
+    assert np.abs(vis - world["pcf"])[defined].max() < 0.05
 
 
 # ---------------------------------------------------------------------------------------
