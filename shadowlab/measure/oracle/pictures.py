@@ -68,8 +68,10 @@ def check_image(check: CheckResult) -> np.ndarray:
         canvas.paste(img, (x0, LABEL_PX))
         draw.text((x0 + 2, 2), label, fill=(255, 255, 255))
     r = check.report["result"]
+    excluded = check.report.get("excluded_pixels") or 0
+    note = f"; {excluded} undefined pixels left out (black in the difference)" if excluded else ""
     draw.text((2, LABEL_PX + h * factor + 2), f"{check.report['verdict'].upper()}: {percent(r['fraction'])} of pixels "
-              f"differ by > {check.report['tolerance']:g}", fill=(255, 255, 255))
+              f"differ by > {check.report['tolerance']:g}{note}", fill=(255, 255, 255))
     return np.asarray(canvas)
 
 
