@@ -5,7 +5,8 @@
 soft (``samples`` rays) references, runs every technique and measures it with
 :func:`shadowlab.measure.metrics.compare`; :func:`write_compare` writes the files below into
 a folder (as one set, see shadowlab.core.files), the figures drawn by
-:mod:`shadowlab.measure.plots`. The command-line syntax of techniques, sweeps and ``--set``
+:mod:`shadowlab.measure.plots`. :func:`add_theirs` adds another renderer's visibility as a
+row measured like every run (``compare --theirs``; its undefined pixels, NaN, are left out). The command-line syntax of techniques, sweeps and ``--set``
 is parsed by the CLI (shadowlab.cli.measure).
 
 Which reference: the hard techniques (``HARD_TECHNIQUES``: hard, bias, second_depth) model
