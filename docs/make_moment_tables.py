@@ -33,8 +33,11 @@ LEAK_RUNS = ["--techniques", "vsm,evsm2,evsm4,msm,pcf",
 # what is left is light bleeding between occluders.
 DEEP_PX = 8
 FORMATS = ("float32", "unorm24", "unorm16", "float32_reversed")
+# bias with constant biases only; PCF with its receiver-plane depth (which removes the slope's
+# acne, leaving the stored depth's precision) and constant biases around each format's precision.
 FORMAT_RUNS = ["--techniques", "hard,bias,pcf,pcss,vsm,msm",
-               "--sweep", "bias.constant_bias=0.00002+slope_bias=0", "--sweep", "bias.constant_bias=0.0002+slope_bias=0"]
+               "--sweep", "bias.constant_bias=0.00002+slope_bias=0", "--sweep", "bias.constant_bias=0.0002+slope_bias=0",
+               "--sweep", "pcf.constant_bias=0,0.00000001,0.0000001,0.000002,0.00001+slope_bias=0"]
 
 
 def compare(scene: Path, out: Path, extra: list) -> dict:
