@@ -41,8 +41,7 @@ FORMAT_RUNS = ["--techniques", "hard,bias,pcf,pcss,vsm,msm",
 
 
 def compare(scene: Path, out: Path, extra: list) -> dict:
-    argv = ["compare", str(scene), "--out", str(out), "--size", SIZE, "--samples", SAMPLES, "--no-progress",
-            *extra]
+    argv = ["compare", str(scene), "--out", str(out), "--size", SIZE, "--samples", SAMPLES, *extra]
     print("shadowlab " + " ".join(shlex.quote(a) for a in argv), file=sys.stderr)
     if cli.main(argv) != 0:
         raise SystemExit(f"compare failed on {scene}")
