@@ -225,3 +225,23 @@ def test_to_srgb8_on_a_dense_sweep_of_float32_matches_the_formula():
     one = int(np.float32(1.0).view(np.int32))
     x = np.arange(0, one + 1, 97, dtype=np.int32).view(np.float32)
     np.testing.assert_array_equal(to_srgb8(x), srgb8_formula(x))
+
+
+def test_depth_to_gray8_equals_stretching_only_the_drawn_depths():
+    from shadowlab.core.shading import depth_to_gray8
+
+    def naive(depth, empty=1.0):
+        d = np.asarray(depth, dtype=np.float64)
+        out = np.full(d.shape, 255, dtype=np.uint8)
+        drawn = [(i, v) for i, v in np.ndenumerate(d) if np.isfinite(v) and v != empty]
+        if drawn:
+            lo, hi = min(v for _, v in drawn), max(v for _, v in drawn)
+            for i, v in drawn:
+                out[i] = round(220.0 * (v - lo) / (hi - lo if hi > lo else 1.0))
+        return out
+
+    rng = np.random.default_rng(6)
+    x = rng.random((30, 40))
+    x[::3, ::2], x[1::5], x[2::7, 3:9], x[3::4, ::5] = np.nan, np.inf, -np.inf, 1.0
+    for depth in (x, x.astype(np.float32), np.ones((4, 4)), np.full((3, 5), 0.25), rng.random((7, 9))):
+        np.testing.assert_array_equal(depth_to_gray8(depth), naive(depth))

@@ -171,11 +171,17 @@ def _srgb8_lookup(linear) -> np.ndarray:
 
 
 def depth_to_gray8(depth: np.ndarray, empty=1.0) -> np.ndarray:
-    """A viewable picture of a depth buffer: drawn depths stretched to [0, 255], empty = white."""
+    """A viewable picture of a depth buffer: drawn depths stretched to [0, 220], empty = white.
+
+    Whole-array arithmetic, then the empty pixels set: the same codes as stretching only the
+    drawn depths, without gathering them (three copies of a 2048^2 map).
+    """
     d = np.asarray(depth, dtype=np.float64)
     drawn = np.isfinite(d) & (d != empty)
-    out = np.full(d.shape, 255, dtype=np.uint8)
-    if drawn.any():
-        lo, hi = d[drawn].min(), d[drawn].max()
-        out[drawn] = np.round(220.0 * (d[drawn] - lo) / (hi - lo if hi > lo else 1.0)).astype(np.uint8)
-    return out
+    if not drawn.any():
+        return np.full(d.shape, 255, dtype=np.uint8)
+    lo, hi = np.min(d, where=drawn, initial=np.inf), np.max(d, where=drawn, initial=-np.inf)
+    with np.errstate(invalid="ignore", over="ignore"):
+        scaled = np.round(220.0 * (d - lo) / (hi - lo if hi > lo else 1.0))
+    scaled[~drawn] = 255.0
+    return scaled.astype(np.uint8)
