@@ -50,10 +50,16 @@ KERNEL_GROUPS = {
 
 
 def kernel_group(module: str) -> str:
-    """The notice's name for the kernels of ``module`` (a dotted module name)."""
+    """The notice's name for the kernels of ``module`` (a dotted module name): its entry in
+    KERNEL_GROUPS (the longest prefix; a technique module not listed is named by itself)."""
+    if module in KERNEL_GROUPS:
+        return KERNEL_GROUPS[module]
+    package, _, last = module.rpartition(".")
+    if package == "shadowlab.core.techniques":
+        return f"the {last} technique"
     best = ""
     for prefix in KERNEL_GROUPS:
-        if (module == prefix or module.startswith(prefix + ".")) and len(prefix) > len(best):
+        if module.startswith(prefix + ".") and len(prefix) > len(best):
             best = prefix
     return KERNEL_GROUPS[best] if best else f"the kernels of {module}"
 
