@@ -246,3 +246,16 @@ def test_depth_to_gray8_equals_stretching_only_the_drawn_depths():
     x[::3, ::2], x[1::5], x[2::7, 3:9], x[3::4, ::5] = np.nan, np.inf, -np.inf, 1.0
     for depth in (x, x.astype(np.float32), np.ones((4, 4)), np.full((3, 5), 0.25), rng.random((7, 9))):
         np.testing.assert_array_equal(depth_to_gray8(depth), naive(depth))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("technique", ["hard", "pcf", "pcss", "vsm", "esm", "second_depth"])
+def test_after_warmup_the_demo_compiles_nothing(technique):
+    """warmup's tiny scenes give the kernels the same specialisations as a real render."""
+    from shadowlab.demo import demo_scene
+    from shadowlab.pipeline import render
+
+    warmup()
+    with compile_notice(io.StringIO()) as notice:
+        render(demo_scene(width=64, height=36, resolution=128), technique)
+    assert notice.compiled == []
