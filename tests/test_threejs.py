@@ -3,12 +3,13 @@ SwiftShader) renders shadowlab's exported scene.glb, camera and light included, 
 its shadow types; ``shadowlab check`` with the matching preset agrees, and disagrees with a
 named cause when the engine's bias or row order is planted wrong.
 
-Visibility is their lit / unlit linear radiance (float render targets, before any output
-encoding); it is undefined where the unlit radiance is ~0 (facing away, outside the spot
-cone, background). Until ``check --mask`` lands, those pixels are given shadowlab's value
-(they are not observable, so they must not count either way) and their number is asserted
-small enough not to decide the verdict alone. Run by .ci/run (which installs chromium and
-three); deselect locally with -m "not threejs".
+What the engine gives is colour: its lit and unlit linear radiance (float render targets,
+before any output encoding). ``check --kind shaded --theirs LIT --unshadowed UNLIT`` turns
+them into visibility and leaves out the pixels where the unlit radiance is too dark to carry
+a ratio (facing away, outside the spot cone, background): they are counted in
+``excluded_pixels``, never in the verdict. The same pixels stored as NaN in a visibility
+buffer give the same verdict. Run by .ci/run (which installs chromium and three); deselect
+locally with -m "not threejs".
 """
 from __future__ import annotations
 
@@ -21,7 +22,6 @@ import numpy as np
 import pytest
 
 import shadowlab as sl
-from shadowlab.core.buffers import render_shadow_map
 from shadowlab.measure.oracle import export_scene
 from tests import threejs_peer
 
@@ -29,8 +29,6 @@ pytestmark = [pytest.mark.threejs, pytest.mark.slow]
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 PRESETS = {"BasicShadowMap": "three-basic", "PCFShadowMap": "three-pcf", "PCFSoftShadowMap": "three-pcfsoft"}
-# Unlit radiance below this (of a white Lambert surface lit at intensity 1) carries no ratio.
-DARK = 1e-3
 
 
 @pytest.fixture(scope="module")
@@ -56,14 +54,12 @@ def _check(scene_path, out, *args) -> tuple:
     return proc.returncode, json.loads((Path(out) / "check.json").read_text()), proc.stdout
 
 
-def _visibility(scene, result, preset) -> tuple:
-    """lit / unlit where defined; undefined pixels take shadowlab's value (see the module doc)."""
-    defined = result["unlit"] > DARK
-    vis = np.where(defined, result["lit"] / np.where(defined, result["unlit"], 1.0), np.nan)
-    gb = sl.render_gbuffer(scene)
-    sm = render_shadow_map(scene, faces=sl.load_preset(preset).caster_faces)
-    ours = sl.visibility(gb, sm, preset).astype(np.float64)
-    return np.where(defined, vis, ours).astype(np.float32), defined
+def _shaded(tmp_path, result) -> list:
+    """Their lit and unlit radiance as files, and the check arguments that read them."""
+    np.save(tmp_path / "lit.npy", result["lit"].astype(np.float32))
+    np.save(tmp_path / "unlit.npy", result["unlit"].astype(np.float32))
+    return ["--kind", "shaded", "--theirs", str(tmp_path / "lit.npy"), "--unshadowed", str(tmp_path / "unlit.npy"),
+            "--encoding", "linear"]
 
 
 @pytest.mark.parametrize("shadow_type", list(PRESETS))
@@ -72,25 +68,33 @@ def test_check_agrees_with_threejs_for_its_preset(setup, shadow_type, tmp_path, 
     preset = PRESETS[shadow_type]
     result = threejs_peer.render_threejs(root / "export", shadow_type)
     np.save(tmp_path / "depth.npy", result["depth"].astype(np.float32))
-    vis, defined = _visibility(scene, result, preset)
-    np.save(tmp_path / "vis.npy", vis)
-    # The lit pixels are most of the surfaces the camera sees: the verdict is about them.
-    assert defined.sum() > 0.4 * defined.size
 
     status, report, text = _check(scene_path, tmp_path / "depth", "--kind", "depth", "--theirs",
                                   str(tmp_path / "depth.npy"))
     assert status == 0, text
-    status, report, text = _check(scene_path, tmp_path / "vis", "--theirs", str(tmp_path / "vis.npy"),
-                                  "--technique", preset, "--reference-samples", "0")
+    shaded = _shaded(tmp_path, result)
+    status, report, text = _check(scene_path, tmp_path / "vis", *shaded, "--technique", preset,
+                                  "--reference-samples", "0")
     assert status == 0, text
     assert report["technique"] == preset
-    print(f"{shadow_type} vs {preset}: {report['result']['count']} of {vis.size} pixels differ "
-          f"({int(defined.sum())} defined), verdict {report['verdict']}")
+    excluded = report["excluded_pixels"]
+    # The lit pixels are most of the surfaces the camera sees: the verdict is about them.
+    assert 0 < excluded < 0.6 * result["lit"].size
+    print(f"{shadow_type} vs {preset}: {report['result']['count']} of {report['result']['total']} defined pixels "
+          f"differ ({excluded} excluded), verdict {report['verdict']}")
     record_property("differing_pixels", report["result"]["count"])
+    # The same pixels stored as NaN in a visibility buffer: the same verdict and count.
+    dark = ~(result["unlit"] > 5.0 / 255.0)
+    vis = np.where(dark, np.nan, result["lit"] / np.where(dark, 1.0, result["unlit"])).astype(np.float32)
+    np.save(tmp_path / "vis.npy", vis)
+    status, nan_report, text = _check(scene_path, tmp_path / "nan", "--theirs", str(tmp_path / "vis.npy"),
+                                      "--technique", preset, "--reference-samples", "0")
+    assert status == 0, text
+    assert nan_report["excluded_pixels"] >= excluded * 0.9
     # A different three.js filter is told apart: PCF's 17 taps are not Basic's one.
     if shadow_type == "PCFShadowMap":
-        status, report, _ = _check(scene_path, tmp_path / "other", "--theirs", str(tmp_path / "vis.npy"),
-                                   "--technique", "three-basic", "--reference-samples", "0")
+        status, report, _ = _check(scene_path, tmp_path / "other", *shaded, "--technique", "three-basic",
+                                   "--reference-samples", "0")
         assert status == 1
 
 
@@ -98,10 +102,8 @@ def test_check_names_a_planted_bias(setup, tmp_path):
     scene, scene_path, root = setup
     # three adds shadow.bias to the receiver depth: -0.01 is a 0.01 window-depth bias, leaking light.
     result = threejs_peer.render_threejs(root / "export", "PCFShadowMap", bias=-0.01)
-    vis, _ = _visibility(scene, result, "three-pcf")
-    np.save(tmp_path / "vis.npy", vis)
-    status, report, text = _check(scene_path, tmp_path / "vis", "--theirs", str(tmp_path / "vis.npy"),
-                                  "--technique", "three-pcf", "--reference-samples", "0")
+    status, report, text = _check(scene_path, tmp_path / "vis", *_shaded(tmp_path, result), "--technique",
+                                  "three-pcf", "--reference-samples", "0")
     assert status == 1, text
     assert report["likely_causes"][0]["cause"] == "bias_too_large", text
 

@@ -228,6 +228,17 @@ def caster_triangles(scene: Scene, faces: str = "both"):
     return np.ascontiguousarray(tris[kept]), kept
 
 
+def scene_triangle_ids(triangle_id, kept):
+    """A culled light pass's int32 ``triangle_id`` map (indices into the drawn triangles) as
+    indices into ``scene.triangles()`` via ``kept`` (caster_triangles); -1 stays -1. Unchanged
+    when ``kept`` or the map is None."""
+    if kept is None or triangle_id is None:
+        return triangle_id
+    if not len(kept):
+        return np.full_like(triangle_id, -1)
+    return np.where(triangle_id >= 0, kept.astype(np.int32)[np.maximum(triangle_id, 0)], -1).astype(np.int32)
+
+
 def render_shadow_map(scene: Scene, faces: str = "both", *, maps=OPTIONAL_MAPS,
                       out: ShadowMap | None = None) -> ShadowMap:
     """Rasterize the scene from the light: depth, second depth, linear depth and triangle id per texel.
@@ -264,10 +275,7 @@ def render_shadow_map(scene: Scene, faces: str = "both", *, maps=OPTIONAL_MAPS,
         rasterize_into(tris, check_matrix("the light's view_from_world", view), proj,
                        RasterResult(*(empty_map(MAP_DTYPES[name]) if a is None else a[face]
                                       for name, a in zip(RasterResult._fields, maps))))
-    triangle_id = maps.triangle_id
-    if kept is not None and triangle_id is not None:  # back to indices of scene.triangles()
-        triangle_id = np.where(triangle_id >= 0, kept.astype(np.int32)[np.maximum(triangle_id, 0)], -1).astype(np.int32) \
-            if len(kept) else np.full_like(triangle_id, -1)
+    triangle_id = scene_triangle_ids(maps.triangle_id, kept)
     depth, second_depth, linear_depth = store_depth(maps.depth, maps.second_depth, maps.linear_depth,
                                                     maps.triangle_id, proj, light.depth_format)
     return ShadowMap(

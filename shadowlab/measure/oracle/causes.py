@@ -124,7 +124,7 @@ def _light_causes(kind, scene, gb, sm, technique, params, theirs, tolerance, def
     best = None
     for changes in light_candidates(scene, kind, theirs=theirs, sm=sm, defined=defined):
         try:
-            alt_sm = map_for_light(scene, **changes)
+            alt_sm = map_for_light(scene, faces=sm.caster_faces, **changes)
         except ShadowlabError:  # a candidate the scene's checks refuse (e.g. too deep a depth range) is none
             continue
         alt = our_buffer(kind, gb, alt_sm, technique, params)

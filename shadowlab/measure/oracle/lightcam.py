@@ -26,7 +26,7 @@ import numpy as np
 from ...vocab.errors import ShadowlabError, escape
 from ...core.document import Where, check_keys, matrix, parse_json, read_regular_file
 from ...core.raster import rasterize
-from ...core.buffers import render_shadow_map
+from ...core.buffers import caster_triangles, render_shadow_map, scene_triangle_ids
 
 MATRIX_KEYS = {"view_from_world": "view", "clip_from_view": "projection"}
 FRUSTUM_KEYS = ("type", "fov_y_deg", "half_extent", "near", "far", "position", "target", "up")
@@ -48,9 +48,11 @@ def _projection_near_far(p: np.ndarray, light_type: str):
 
 def map_with_camera(scene, sm, view: np.ndarray, proj: np.ndarray, near: float, far: float):
     """``sm`` rendered again with the light camera (view (4, 4), proj (4, 4)); spot and
-    directional lights."""
+    directional lights. The faces ``sm``'s light pass drew are drawn again (an engine's culled pass)."""
     r = sm.resolution
-    res = rasterize(scene.triangles(), view, proj, r, r)
+    tris, kept = caster_triangles(scene, sm.caster_faces)
+    res = rasterize(tris, view, proj, r, r)
+    res = res._replace(triangle_id=scene_triangle_ids(res.triangle_id, kept))
     return dataclasses.replace(sm, depth=res.depth[None], second_depth=res.second_depth[None],
                                linear_depth=res.linear_depth[None], triangle_id=res.triangle_id[None],
                                light_view=np.asarray(view, dtype=np.float64)[None], light_proj=proj,
@@ -62,10 +64,11 @@ def with_light(scene, **changes):
     return dataclasses.replace(scene, light=dataclasses.replace(scene.light, **changes))
 
 
-def map_for_light(scene, **changes):
+def map_for_light(scene, faces: str = "both", **changes):
     """shadowlab's shadow map rendered with the scene's light changed by ``changes`` (same
-    geometry: it keeps the scene's digest, so the scene's G-buffer can look it up)."""
-    return dataclasses.replace(render_shadow_map(with_light(scene, **changes)), scene_digest=scene.digest)
+    geometry: it keeps the scene's digest, so the scene's G-buffer can look it up); ``faces``:
+    the faces the light pass draws (CASTER_FACES)."""
+    return dataclasses.replace(render_shadow_map(with_light(scene, **changes), faces=faces), scene_digest=scene.digest)
 
 
 def load_their_light(path, scene, sm) -> tuple:
@@ -124,7 +127,7 @@ def _read(doc, where, scene, sm):
     changes = {k: (np.asarray(v, dtype=np.float64) if k in ("position", "target", "up") else v)
                for k, v in doc.items() if k != "type"}
     try:
-        out = map_for_light(scene, **changes)
+        out = map_for_light(scene, faces=sm.caster_faces, **changes)
     except (TypeError, ValueError) as exc:
         where.fail(f"bad value: {exc}", LightFileError)
     except ShadowlabError as exc:

@@ -8,7 +8,8 @@ import warnings
 import numpy as np
 
 from ...core.cascaded import CascadedShadowMap
-from ...core.buffers import caster_triangles
+from ...core.buffers import caster_triangles, scene_triangle_ids
+from ...core.depthformat import store_depth
 from ...core.raster import rasterize
 from ...core.techniques import visibility
 
@@ -29,12 +30,14 @@ def shifted_shadow_map(scene, sm, du: float, dv: float):
         return dataclasses.replace(sm, maps=tuple(shifted_shadow_map(scene, m, du, dv) for m in sm.maps))
     r = sm.resolution
     proj = shift_matrix(du, dv, r, r) @ sm.light_proj
-    tris = caster_triangles(scene, sm.caster_faces)[0]  # the faces their light pass draws
+    tris, kept = caster_triangles(scene, sm.caster_faces)  # the faces their light pass draws
     res = [rasterize(tris, view, proj, r, r) for view in sm.light_view]
-    return dataclasses.replace(sm, depth=np.stack([x.depth for x in res]),
-                               second_depth=np.stack([x.second_depth for x in res]),
-                               linear_depth=np.stack([x.linear_depth for x in res]),
-                               triangle_id=np.stack([x.triangle_id for x in res]))
+    triangle_id = np.stack([x.triangle_id for x in res])
+    depth, second_depth, linear_depth = store_depth(  # as the light's depth buffer stores it
+        np.stack([x.depth for x in res]), np.stack([x.second_depth for x in res]),
+        np.stack([x.linear_depth for x in res]), triangle_id, proj, sm.depth_format)
+    return dataclasses.replace(sm, depth=depth, second_depth=second_depth, linear_depth=linear_depth,
+                               triangle_id=scene_triangle_ids(triangle_id, kept))
 
 
 def shifted_camera_depth(scene, du: float, dv: float) -> np.ndarray:
