@@ -35,13 +35,18 @@ from shadowlab.core.files import atomic_write_bytes, prepare_out_dir, save_json 
 from shadowlab.core.scene import scene_from_dict  # noqa: E402
 from shadowlab.core.shading import shade, to_srgb8  # noqa: E402
 from shadowlab.core.techniques import visibility  # noqa: E402
-from shadowlab.measure import masks, metrics  # noqa: E402
+from shadowlab.measure import camerapath, masks, metrics, stability  # noqa: E402
+from shadowlab.measure.aliasing import aliasing_map, aliasing_picture, aliasing_summary  # noqa: E402
 from shadowlab.measure.raytrace import RayCaster  # noqa: E402
 from shadowlab.measure.reference import reference_visibility  # noqa: E402
 
 SCENE = ROOT / "examples" / "cascades.json"
 FULL = dict(width=640, height=360, samples=64, resolutions=(512, 1024, 2048))
 QUICK = dict(width=320, height=180, samples=16, resolutions=(512,))
+#: The flicker study: image size, frames, the sideways step (world units along the camera's
+#: right axis per frame), soft-reference rays, techniques.
+FLICKER_FULL = dict(width=480, height=270, frames=6, step=0.05, samples=16, techniques=("bias", "pcf"))
+FLICKER_QUICK = dict(width=240, height=135, frames=3, step=0.05, samples=4, techniques=("bias",))
 #: Techniques of the study and their reference.
 TECHNIQUES = {"bias": "hard", "pcf": "soft", "pcss": "soft", "vsm": "soft"}
 #: Blend fractions of the seam study, and the half width of a seam band (fraction of the split distance).
@@ -120,6 +125,7 @@ def exp_edge_error(cfg, out, numbers):
                                      for i in range(b.csm.count)]
                 if tech == "pcf":
                     overview(b, vs, vc, out)
+                    aliasing_study(b, out, numbers)
         table[str(res)] = row
         numbers.setdefault("texel_world", {})[str(res)] = {"single": b.sm.texel_world_size,
                                                            "cascades": b.csm.texel_world_sizes.tolist()}
@@ -158,6 +164,69 @@ def overview(b, vs, vc, out):
                  "reference (bottom right)", fontsize=9)
     fig.tight_layout()
     save_fig(fig, out / "overview.png")
+
+
+def aliasing_study(b, out, numbers):
+    """The perspective-aliasing map (camera pixels per texel) of the single map and of the
+    cascades, summarised on the common pixels where both are defined."""
+    single = aliasing_map(b.gb, b.sm)
+    cascaded = aliasing_map(b.gb, b.csm, b.index)
+    both = b.common & np.isfinite(single) & np.isfinite(cascaded)
+    numbers["aliasing"] = {"resolution": b.csm.resolution,
+                           "single": aliasing_summary(single, b.index, both),
+                           "cascades": aliasing_summary(cascaded, b.index, both)}
+    p = plt()
+    fig, axes = p.subplots(1, 2, figsize=(12, 3.9))
+    for ax, ratio, title in ((axes[0], single, "one map"), (axes[1], cascaded, "4 cascades")):
+        s = aliasing_summary(ratio, b.index, both)
+        ax.imshow(aliasing_picture(np.where(both, ratio, np.nan)))  # the legend is part of the picture
+        ax.set_axis_off()
+        ax.set_title(f"{title}, {b.csm.resolution}² per map: median {s['median']:.3g}, p95 {s['p95']:.3g}, "
+                     f"undersampled {100 * s['undersampled']:.1f}%", fontsize=9)
+    fig.suptitle("Camera pixels covered by one shadow-map texel (aliasing.png colours; > 1 undersampled)",
+                 fontsize=10)
+    fig.tight_layout()
+    save_fig(fig, out / "aliasing.png")
+
+
+def flicker_scene(fcfg, stabilize):
+    doc = json.loads(SCENE.read_text())
+    doc["camera"].update(width=fcfg["width"], height=fcfg["height"])
+    doc["light"]["cascades"]["stabilize"] = stabilize
+    return scene_from_dict(doc, source=str(SCENE), base_dir=SCENE.parent)
+
+
+def exp_flicker(fcfg, out, numbers):
+    """Flicker on a sideways dolly (a step along the camera's right axis), stabilized and not."""
+    rows, results = {}, {}
+    for stabilize in (True, False):
+        scene = flicker_scene(fcfg, stabilize)
+        step = fcfg["step"] * np.asarray(scene.camera.view_from_world, dtype=np.float64)[0, :3]
+        cams = camerapath.dolly_path(scene.camera, step, fcfg["frames"])
+        for tech in fcfg["techniques"]:
+            t0 = time.perf_counter()
+            res = stability.measure_stability(scene, tech, cams, samples=fcfg["samples"], progress=False)
+            key = "stabilized" if stabilize else "unstabilized"
+            rows.setdefault(tech, {})[key] = {"mean_flicker": res["mean_flicker"], "flicker": res["flicker"],
+                                              "flicker_pixels": [q["flicker_pixels"] for q in res["pairs"]],
+                                              "seen_pixels": [q["seen_pixels"] for q in res["pairs"]]}
+            results[(tech, key)] = res
+            print(f"  {tech}, {key}: mean flicker {res['mean_flicker']:.3g} ({time.perf_counter() - t0:.1f} s)")
+        numbers.setdefault("flicker_step", step.tolist())
+    numbers["flicker"] = rows
+    numbers["flicker_config"] = dict(fcfg, techniques=list(fcfg["techniques"]))
+    p = plt()
+    techs = fcfg["techniques"]
+    fig, axes = p.subplots(len(techs), 2, figsize=(12, 3.4 * len(techs)), squeeze=False)
+    for row, tech in enumerate(techs):
+        for col, key in enumerate(("stabilized", "unstabilized")):
+            res = results[(tech, key)]
+            axes[row, col].imshow(res["thumbnails"][0])
+            axes[row, col].set_axis_off()
+            axes[row, col].set_title(f"{tech}, {key} cascades: flicker {res['flicker'][0]:.3g} in frames 0-1, "
+                                     f"mean {res['mean_flicker']:.3g} (changed pixels red)", fontsize=9)
+    fig.tight_layout()
+    save_fig(fig, out / "flicker.png")
 
 
 def cascade_boundaries(index, mesh_id):
@@ -235,9 +304,11 @@ def main(argv=None) -> int:
     exp_edge_error(cfg, out, numbers)
     print("seams with and without blending ...")
     exp_seams(cfg, out, numbers)
+    print("flicker on a sideways dolly, stabilized and unstabilized cascades ...")
+    exp_flicker(FLICKER_QUICK if args.quick else FLICKER_FULL, out, numbers)
     numbers["seconds"] = time.perf_counter() - t0
     save_json(out / "numbers.json", numbers)
-    print(json.dumps({k: numbers[k] for k in ("edge_error", "seams")}, indent=1))
+    print(json.dumps({k: numbers[k] for k in ("edge_error", "seams", "aliasing", "flicker")}, indent=1))
     return 0
 
 

@@ -17,6 +17,7 @@ from shadowlab import cli
 from shadowlab.core.cascaded import (CascadedShadowMap, cascade_matrices, cascade_params, render_light,
                                      select_cascades)
 from shadowlab.core.cascades import Cascades, bounding_sphere, slice_corners, split_distances
+from shadowlab.measure import camerapath, stability
 from shadowlab.measure.oracle.export import export_description
 from shadowlab.vocab.errors import SceneError
 from shadowlab.vocab.params import check_params
@@ -425,3 +426,22 @@ def test_projection_blend_band_weights_follow_the_map_border():
     vis = sl.visibility(gb, csm, "pcf")
     want = _single_on_selected(gb, csm, "pcf", {}, sel)
     np.testing.assert_allclose(vis, want, atol=2e-7)
+
+
+@pytest.mark.slow
+def test_stabilized_cascades_do_not_flicker_on_a_sideways_dolly():
+    """Issue 12's measured property: on a sideways dolly (a step along the camera's right axis)
+    stabilized cascades move by whole texels, so every world point keeps its depth comparison
+    (flicker ~ 0), while unstabilized ones slide by fractions of a texel and their edges and
+    acne crawl (flicker clearly > 0); the reference, at a fixed world point, never changes."""
+    flicker = {}
+    for stabilize in (True, False):
+        scene = sl.scene_from_dict(doc_with(stabilize=stabilize))
+        right = np.asarray(scene.camera.view_from_world, dtype=np.float64)[0, :3]
+        cams = camerapath.dolly_path(scene.camera, 0.13 * right, 4)
+        res = stability.measure_stability(scene, "bias", cams, progress=False)
+        assert all(p["seen_pixels"] > 0.5 * scene.camera.width * scene.camera.height for p in res["pairs"])
+        assert all(p["reference_changed_pixels"] == 0 for p in res["pairs"])
+        flicker[stabilize] = res["mean_flicker"]
+    assert flicker[True] <= 1e-4, flicker
+    assert flicker[False] > 1e-3 and flicker[False] > 10 * flicker[True], flicker
