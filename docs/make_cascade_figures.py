@@ -43,10 +43,12 @@ from shadowlab.measure.reference import reference_visibility  # noqa: E402
 SCENE = ROOT / "examples" / "cascades.json"
 FULL = dict(width=640, height=360, samples=64, resolutions=(512, 1024, 2048))
 QUICK = dict(width=320, height=180, samples=16, resolutions=(512,))
-#: The flicker study: image size, frames, the sideways step (world units along the camera's
-#: right axis per frame), soft-reference rays, techniques.
-FLICKER_FULL = dict(width=480, height=270, frames=6, step=0.05, samples=16, techniques=("bias", "pcf"))
-FLICKER_QUICK = dict(width=240, height=135, frames=3, step=0.05, samples=4, techniques=("bias",))
+#: The flicker study: image size, frames, the sideways step per frame (world units; exactly along
+#: the camera's right axis, which is (16, 0, 0.2) normalised, so that ``shadowlab stability
+#: --dolly=0.05,0,0.000625`` is the same path), soft-reference rays, techniques.
+FLICKER_FULL = dict(width=480, height=270, frames=6, step=(0.05, 0.0, 0.000625), samples=16,
+                    techniques=("bias", "pcf"))
+FLICKER_QUICK = dict(width=240, height=135, frames=3, step=(0.05, 0.0, 0.000625), samples=4, techniques=("bias",))
 #: Techniques of the study and their reference.
 TECHNIQUES = {"bias": "hard", "pcf": "soft", "pcss": "soft", "vsm": "soft"}
 #: Blend fractions of the seam study, and the half width of a seam band (fraction of the split distance).
@@ -201,7 +203,9 @@ def exp_flicker(fcfg, out, numbers):
     rows, results = {}, {}
     for stabilize in (True, False):
         scene = flicker_scene(fcfg, stabilize)
-        step = fcfg["step"] * np.asarray(scene.camera.view_from_world, dtype=np.float64)[0, :3]
+        step = np.asarray(fcfg["step"], dtype=np.float64)
+        right = np.asarray(scene.camera.view_from_world, dtype=np.float64)[0, :3]
+        assert abs(step @ right - np.linalg.norm(step)) < 1e-9 * np.linalg.norm(step), "not a sideways step"
         cams = camerapath.dolly_path(scene.camera, step, fcfg["frames"])
         for tech in fcfg["techniques"]:
             t0 = time.perf_counter()
@@ -214,7 +218,7 @@ def exp_flicker(fcfg, out, numbers):
             print(f"  {tech}, {key}: mean flicker {res['mean_flicker']:.3g} ({time.perf_counter() - t0:.1f} s)")
         numbers.setdefault("flicker_step", step.tolist())
     numbers["flicker"] = rows
-    numbers["flicker_config"] = dict(fcfg, techniques=list(fcfg["techniques"]))
+    numbers["flicker_config"] = dict(fcfg, techniques=list(fcfg["techniques"]), step=list(fcfg["step"]))
     p = plt()
     techs = fcfg["techniques"]
     fig, axes = p.subplots(len(techs), 2, figsize=(12, 3.4 * len(techs)), squeeze=False)
