@@ -11,8 +11,12 @@ directional light of 0.5 degrees). Each experiment renders it with one shadow ma
 everything the camera sees, and with 4 cascades at the same per-map resolution, and measures
 both against the ray-traced reference (hard techniques against the one-ray reference, soft
 ones against the area-light reference) on the same pixels: covered, facing the light, inside
-the single map's box and covered by a cascade. The numbers quoted in docs/cascades.md are the
-ones this script prints and writes to ``numbers.json``. Deterministic (seeded reference).
+the single map's box and covered by a cascade. It also draws the perspective-aliasing map of
+both (camera pixels per texel, shadowlab.measure.aliasing) and measures the flicker of
+stabilized and unstabilized cascades on a sideways dolly (shadowlab.measure.stability, the
+path of ``shadowlab stability --dolly=0.05,0,0.000625 --frames 6 --size 480x270``). The
+numbers quoted in docs/cascades.md are the ones this script prints and writes to
+``numbers.json``. Deterministic (seeded reference).
 """
 from __future__ import annotations
 
