@@ -162,27 +162,6 @@ def _snap_polygon(poly, n, width, height, snapped):
 
 
 @njit(cache=True)
-def _depth_plane(snapped, i0, i1, i2, plane, s):
-    """Row ``s`` of ``plane``: the window-depth plane through vertices i0, i1, i2 of ``snapped``
-    at their unsnapped positions (the snapped ones if those are collinear), in pixel units."""
-    xs, ys, zs, fxs, fys = snapped
-    z0, z1, z2 = zs[i0], zs[i1], zs[i2]
-    fx0, fx1, fx2 = fxs[i0], fxs[i1], fxs[i2]
-    fy0, fy1, fy2 = fys[i0], fys[i1], fys[i2]
-    area = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
-    if area == 0.0:
-        # Degenerate before snapping: use the snapped positions, which have area.
-        fx0, fx1, fx2 = xs[i0] / SUBPIXEL, xs[i1] / SUBPIXEL, xs[i2] / SUBPIXEL
-        fy0, fy1, fy2 = ys[i0] / SUBPIXEL, ys[i1] / SUBPIXEL, ys[i2] / SUBPIXEL
-        area = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
-    plane[s, PLANE_Z0] = z0
-    plane[s, PLANE_DZDX] = ((z1 - z0) * (fy2 - fy0) - (z2 - z0) * (fy1 - fy0)) / area
-    plane[s, PLANE_DZDY] = ((fx1 - fx0) * (z2 - z0) - (fx2 - fx0) * (z1 - z0)) / area
-    plane[s, PLANE_X0] = fx0
-    plane[s, PLANE_Y0] = fy0
-
-
-@njit(cache=True)
 def _emit_fan(snapped, n, tri_index, width, height, subs, start):
     """Write the fan triangles of a snapped polygon (n vertices) that can cover a pixel centre,
     from slot ``start`` of ``subs``.
@@ -191,7 +170,7 @@ def _emit_fan(snapped, n, tri_index, width, height, subs, start):
     Triangles with zero area, or whose bounding box holds no pixel centre of the image, are
     dropped. Returns the number written (or that would be written if ``subs`` is empty).
     """
-    xs, ys = snapped.x, snapped.y
+    xs, ys, zs, fxs, fys = snapped
     sub_x, sub_y, sub_plane, sub_tri = subs
     count = 0
     for k in range(1, n - 1):
@@ -210,7 +189,21 @@ def _emit_fan(snapped, n, tri_index, width, height, subs, start):
             a, b = (k, k + 1) if area > 0 else (k + 1, k)
             sub_x[s, 0], sub_x[s, 1], sub_x[s, 2] = xs[0], xs[a], xs[b]
             sub_y[s, 0], sub_y[s, 1], sub_y[s, 2] = ys[0], ys[a], ys[b]
-            _depth_plane(snapped, 0, a, b, sub_plane, s)
+            # The window-depth plane through the unsnapped vertices (the snapped ones if those
+            # are collinear), in pixel units from vertex 0.
+            z0, z1, z2 = zs[0], zs[a], zs[b]
+            fx0, fx1, fx2 = fxs[0], fxs[a], fxs[b]
+            fy0, fy1, fy2 = fys[0], fys[a], fys[b]
+            farea = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
+            if farea == 0.0:
+                fx0, fx1, fx2 = xs[0] / SUBPIXEL, xs[a] / SUBPIXEL, xs[b] / SUBPIXEL
+                fy0, fy1, fy2 = ys[0] / SUBPIXEL, ys[a] / SUBPIXEL, ys[b] / SUBPIXEL
+                farea = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
+            sub_plane[s, PLANE_Z0] = z0
+            sub_plane[s, PLANE_DZDX] = ((z1 - z0) * (fy2 - fy0) - (z2 - z0) * (fy1 - fy0)) / farea
+            sub_plane[s, PLANE_DZDY] = ((fx1 - fx0) * (z2 - z0) - (fx2 - fx0) * (z1 - z0)) / farea
+            sub_plane[s, PLANE_X0] = fx0
+            sub_plane[s, PLANE_Y0] = fy0
             sub_tri[s] = tri_index
         count += 1
     return count
