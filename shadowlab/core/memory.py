@@ -25,9 +25,9 @@ SCENE_BYTES_PER_TRIANGLE = 200
 #: tree mapping normals back, then the soup's concatenation): measured 800-820.
 BUILD_BYTES_PER_TRIANGLE = 850
 #: Peak bytes per triangle of one rasterization pass (per-triangle counts and offsets, the
-#: clipped sub-triangles, their binning), on top of the scene: measured 156-158 with every
-#: triangle in the view.
-RASTER_BYTES_PER_TRIANGLE = 160
+#: clipped sub-triangles, their binning): 16 + 68 + 8 (raster_setup.SUB_TRIANGLE_BYTES), on top
+#: of the scene, with every triangle in the view.
+RASTER_BYTES_PER_TRIANGLE = 92
 
 
 def available_memory_bytes() -> int:

@@ -28,8 +28,8 @@ SETUP_CHUNK = 4096
 # Depth plane columns of SubTriangles.plane.
 PLANE_Z0, PLANE_DZDX, PLANE_DZDY, PLANE_X0, PLANE_Y0 = range(5)
 # Bytes of one sub-triangle (x, y: 3 int32 each, plane: 5 float64, tri: int32) and of its
-# binning (band range, list entry: int64).
-SUB_TRIANGLE_BYTES = 6 * 4 + 5 * 8 + 4 + 3 * 8
+# binning (its entry in the band lists: int64).
+SUB_TRIANGLE_BYTES = 6 * 4 + 5 * 8 + 4 + 8
 
 
 class SubTriangles(NamedTuple):
