@@ -19,7 +19,11 @@ G-buffer pass). The pipeline per triangle is the GPU's:
 The image is cut into bands of ``BAND_ROWS`` rows, each owned by one thread, so the
 parallel result is bit-identical to the serial one whatever NUMBA_NUM_THREADS is.
 
-The inner loop is ``_raster_band``; everything else prepares its input.
+Steps 1-3, the depth plane of step 5 and the binning into bands are the triangle setup,
+:mod:`shadowlab.core.raster_setup`; the inner loop is ``_raster_band`` here (narrow triangles
+find each row's span by stepping the edge functions across their bounding box, wide ones by
+solving each edge for its crossing column: the same exact set). The second depth, linear
+depth and triangle id are optional outputs (``maps=``); the kept maps do not depend on it.
 """
 from __future__ import annotations
 
