@@ -17,6 +17,7 @@ from numba import njit, prange
 from ...vocab.constants import DIRECTIONAL, POINT
 from ...vocab.patterns import grid_taps, pixel_hash, vogel_disk
 from ..lightspace import light_space, locate_texel, receiver_depth_at_tap
+from .pyramid import depth_pyramid, region_bounds
 from .receiver import (bilinear_blend, bilinear_footprint, footprint_corner, footprint_on_face, plane_gradient,
                        receiver_at, surfaces)
 
@@ -25,7 +26,9 @@ class PcssSettings(NamedTuple):
     """light_width: world width (spot, point) or 2 tan(angle / 2) (directional); disk: the
     taps are a disk (point light) rather than a square grid; search_fixed/search_radius,
     max_search, max_filter: region half widths in texels; min_blocker_depth: the nearest
-    linear depth in the map; blocker_bias, linear_bias: world units; normal_offset: texels."""
+    linear depth in the map; blocker_bias, linear_bias: world units; normal_offset: texels;
+    blocker_reach, filter_reach: how far a tap pattern reaches from its centre, in units of
+    the region's half width (per axis for a grid, the largest radius for a disk)."""
 
     light_width: float
     disk: bool
@@ -40,6 +43,8 @@ class PcssSettings(NamedTuple):
     normal_offset: float
     rotate: bool
     seed: int
+    blocker_reach: float
+    filter_reach: float
 
 
 @njit(cache=True, inline="always")
@@ -89,6 +94,142 @@ def _blocker_depth(linear_map, light, r, settings, taps, search, ca, sa, ddu, dd
 
 
 @njit(cache=True, inline="always")
+def _grid_blocker_depth(linear_map, light, r, settings, axis, search, ddu, ddv, cols, rows, terms_u, terms_v):
+    """:func:`_blocker_depth` of an unrotated n x n grid (a square light): tap k = j * n + i sits
+    at (u + search * axis[i], v + search * axis[j]), so its texel column and the receiver
+    plane's u term are found once per column, its row and v term once per row; the taps are
+    then tested and summed in _blocker_depth's order with the same operations (the plane's
+    1/z is (1/z + du * ddu) + dv * ddv there too), so the result is the same bits."""
+    res, face, bias, use_plane = light.resolution, r.face, settings.blocker_bias, settings.use_plane
+    directional = light.ltype == DIRECTIONAL
+    base = r.linear if directional else 1.0 / r.linear
+    n = 1 if search == 0.0 else axis.shape[0]  # a zero-size region is one texel (tap 0)
+    for i in range(n):
+        tu = r.u + search * axis[i]
+        tv = r.v + search * axis[i]
+        cols[i] = int(tu) if 0.0 <= tu < res else -1  # off a spot/directional map: never a blocker
+        rows[i] = int(tv) if 0.0 <= tv < res else -1
+        terms_u[0, i] = base + (cols[i] + 0.5 - r.u) * ddu
+        terms_v[0, i] = (rows[i] + 0.5 - r.v) * ddv
+    blocker_sum = 0.0
+    blocker_count = 0
+    for j in range(n):
+        if rows[j] < 0:
+            continue
+        for i in range(n):
+            if cols[i] < 0:
+                continue
+            stored = np.float64(linear_map[face, rows[j], cols[i]])
+            s = stored + bias
+            if not use_plane:
+                blocker = r.linear > s
+            elif directional:
+                blocker = terms_u[0, i] + terms_v[0, j] > s
+            else:
+                inv = terms_u[0, i] + terms_v[0, j]
+                blocker = s < np.inf if inv <= 0.0 else inv * s < 1.0
+            if blocker:
+                blocker_sum += stored
+                blocker_count += 1
+    return blocker_sum, blocker_count
+
+
+@njit(cache=True, inline="always")
+def _lit(use_plane, directional, z_receiver, plane, stored, bias):
+    """1.0 unless the receiver (its plane's 1/z or z = ``plane`` at the texel) is behind
+    ``stored`` + ``bias``: :func:`_behind` with the plane term formed by the caller."""
+    s = np.float64(stored) + bias
+    if not use_plane:
+        return 0.0 if z_receiver > s else 1.0
+    if directional:
+        return 0.0 if plane > s else 1.0
+    if plane <= 0.0:
+        return 0.0 if s < np.inf else 1.0
+    return 0.0 if plane * s < 1.0 else 1.0
+
+
+@njit(cache=True, inline="always")
+def _grid_filter(linear_map, light, r, settings, axis, su, sv, radius, inv_receiver, ddu, ddv, cols, rows, terms_u,
+                 terms_v):
+    """The sum of :func:`_filter_tap` over an unrotated n x n grid shifted by (su, sv): tap
+    k = j * n + i is at (u + radius * (axis[i] + su), v + radius * (axis[j] + sv)), so its
+    bilinear footprint's columns, weight and plane terms (offsets du, du + 1) are found once
+    per column, rows likewise; a footprint on the face is compared and blended as
+    _filter_tap does it, any other tap goes through _filter_tap. Same bits, tap order kept."""
+    res, face, bias, use_plane = light.resolution, r.face, settings.linear_bias, settings.use_plane
+    directional = light.ltype == DIRECTIONAL
+    base = r.linear if directional else inv_receiver
+    n = axis.shape[0]
+    for i in range(n):
+        for along_v in range(2):
+            t = r.v + radius * (axis[i] + sv) if along_v else r.u + radius * (axis[i] + su)
+            lower = math.floor(t - 0.5)
+            index = int(lower)
+            d0 = lower + 0.5 - (r.v if along_v else r.u)
+            terms = terms_v if along_v else terms_u
+            terms[0, i] = t
+            terms[1, i] = (t - 0.5) - lower  # the bilinear weight of the upper texel
+            if along_v:
+                rows[i] = index if 0 <= index and index + 1 < res else -1
+                terms[2, i], terms[3, i] = d0 * ddv, (d0 + 1.0) * ddv
+            else:
+                cols[i] = index if 0 <= index and index + 1 < res else -1
+                terms[2, i], terms[3, i] = base + d0 * ddu, base + (d0 + 1.0) * ddu
+    acc = 0.0
+    for j in range(n):
+        r0, fv = rows[j], terms_v[1, j]
+        for i in range(n):
+            c0 = cols[i]
+            if c0 < 0 or r0 < 0:
+                acc += _filter_tap(linear_map, light, r, settings, terms_u[0, i], terms_v[0, j], inv_receiver, ddu, ddv)
+                continue
+            l00 = _lit(use_plane, directional, r.linear, terms_u[2, i] + terms_v[2, j], linear_map[face, r0, c0], bias)
+            l10 = _lit(use_plane, directional, r.linear, terms_u[3, i] + terms_v[2, j], linear_map[face, r0, c0 + 1],
+                       bias)
+            l01 = _lit(use_plane, directional, r.linear, terms_u[2, i] + terms_v[3, j], linear_map[face, r0 + 1, c0],
+                       bias)
+            l11 = _lit(use_plane, directional, r.linear, terms_u[3, i] + terms_v[3, j],
+                       linear_map[face, r0 + 1, c0 + 1], bias)
+            acc += bilinear_blend(l00, l10, l01, l11, terms_u[1, i], fv)
+    return acc
+
+
+@njit(cache=True, inline="always")
+def _tap_columns(light, centre, reach, lower_half):
+    """First and last texel index a tap within ``reach`` texels of ``centre`` can fetch (one
+    texel of margin each side for rounding); ``lower_half``: the lower texel of a bilinear
+    footprint (floor(t - 0.5)) instead of the texel containing t."""
+    shift = 0.5 if lower_half else 0.0
+    return int(math.floor(centre - reach - shift)) - 1, int(math.floor(centre + reach - shift)) + 1
+
+
+@njit(cache=True, inline="always")
+def _all_behind_in(linear_map, pyramid, light, r, settings, reach, inv_receiver, ddu, ddv):
+    """True when every texel of every filter tap's bilinear footprint is in front of the
+    receiver (each comparison 0, so the filter's sum is exactly 0), by the pyramid's maximum
+    over the texels the footprints can cover; bounds as in :func:`_no_blocker_in`, with the
+    footprint's offsets (iu + 0.5 - u, then + 1) formed as :func:`_filter_tap` forms them."""
+    res = light.resolution
+    c0, c1 = _tap_columns(light, r.u, reach, True)
+    r0, r1 = _tap_columns(light, r.v, reach, True)
+    if c0 < 0 or r0 < 0 or c1 + 1 >= res or r1 + 1 >= res:
+        return False  # a footprint off the face: lit, or another face's texels
+    _, hi = region_bounds(linear_map, pyramid, r.face, c0, r0, c1 + 1, r1 + 1)
+    if not hi < np.inf:
+        return False  # an empty (or NaN) texel is lit
+    s = np.float64(hi) + settings.linear_bias
+    if not settings.use_plane:
+        return r.linear > s
+    du_lo, du_hi = c0 + 0.5 - r.u, (c1 + 0.5 - r.u) + 1.0
+    dv_lo, dv_hi = r0 + 0.5 - r.v, (r1 + 0.5 - r.v) + 1.0
+    if light.ltype == DIRECTIONAL:
+        z_lo = r.linear + min(du_lo * ddu, du_hi * ddu) + min(dv_lo * ddv, dv_hi * ddv)
+        return z_lo > s
+    inv_hi = inv_receiver + max(du_lo * ddu, du_hi * ddu) + max(dv_lo * ddv, dv_hi * ddv)
+    return inv_hi <= 0.0 or inv_hi * s < 1.0
+
+
+@njit(cache=True, inline="always")
 def _filter_tap(linear_map, light, r, settings, tu, tv, inv_receiver, ddu, ddv):
     """Bilinearly weighted comparisons of the 2 x 2 texels around (tu, tv): a smooth
     estimate of the lit fraction at one filter tap."""
@@ -128,10 +269,21 @@ def _filter_tap(linear_map, light, r, settings, tu, tv, inv_receiver, ddu, ddv):
 
 
 @njit(cache=True, parallel=True)
-def _pcss_kernel(surf, light, linear_map, blocker_taps, filter_taps, settings, out):
-    """PCSS visibility of every pixel into ``out`` (see the module docstring and PcssSettings)."""
+def _pcss_kernel(surf, light, linear_map, pyramid, blocker_taps, filter_taps, axes, settings, out):
+    """PCSS visibility of every pixel into ``out`` (see the module docstring and PcssSettings).
+
+    A square light's tap grids are separable (``axes``: (2, n) the blocker and filter grids'
+    coordinates along one axis, :func:`_grid_blocker_depth`, :func:`_grid_filter`); a disk's
+    taps are taken one by one. ``pyramid`` (the linear map's min / max pyramid) settles the
+    umbra without its filter taps, with the result the taps would give."""
     height, width = surf.mask.shape
+    n_axis = axes.shape[1]
+    blocker_axis = axes[0, :int(round(math.sqrt(blocker_taps.shape[0])))]
+    filter_axis = axes[1, :int(round(math.sqrt(filter_taps.shape[0])))]
     for row in prange(height):
+        # Per-column and per-row terms of a separable grid (one row of pixels at a time).
+        cols, rows = np.empty(n_axis, np.int64), np.empty(n_axis, np.int64)
+        terms_u, terms_v = np.empty((4, n_axis)), np.empty((4, n_axis))
         for col in range(width):
             r = receiver_at(surf, light, row, col, settings.normal_offset)
             if not r.inside:
@@ -167,8 +319,12 @@ def _pcss_kernel(surf, light, linear_map, blocker_taps, filter_taps, settings, o
                 zb = max(settings.min_blocker_depth, light.near)
                 search = 0.5 * settings.light_width * (z_receiver - zb) / zb * texels_per_world_at_receiver
             search = min(max(search, 0.0), settings.max_search)
-            blocker_sum, blocker_count = _blocker_depth(linear_map, light, r, settings, blocker_taps, search, ca, sa,
-                                                        ddu, ddv)
+            if settings.disk:
+                blocker_sum, blocker_count = _blocker_depth(linear_map, light, r, settings, blocker_taps, search, ca,
+                                                            sa, ddu, ddv)
+            else:
+                blocker_sum, blocker_count = _grid_blocker_depth(linear_map, light, r, settings, blocker_axis, search,
+                                                                 ddu, ddv, cols, rows, terms_u, terms_v)
             if blocker_count == 0:
                 out[row, col] = 1.0  # no blockers: fully lit
                 continue
@@ -188,31 +344,23 @@ def _pcss_kernel(surf, light, linear_map, blocker_taps, filter_taps, settings, o
                     lit = 0.0
                 out[row, col] = lit
                 continue
-            acc = 0.0
             inv_receiver = 1.0 / z_receiver
-            for k in range(filter_taps.shape[0]):
-                fu_ = filter_taps[k, 0] + su
-                fv_ = filter_taps[k, 1] + sv
-                tu = r.u + radius * (fu_ * ca - fv_ * sa)
-                tv = r.v + radius * (fu_ * sa + fv_ * ca)
-                acc += _filter_tap(linear_map, light, r, settings, tu, tv, inv_receiver, ddu, ddv)
+            reach = radius * (settings.filter_reach + max(abs(su), abs(sv)))
+            if _all_behind_in(linear_map, pyramid, light, r, settings, reach, inv_receiver, ddu, ddv):
+                out[row, col] = 0.0  # the umbra: every comparison of every tap is 0
+                continue
+            if settings.disk:
+                acc = 0.0
+                for k in range(filter_taps.shape[0]):
+                    fu_ = filter_taps[k, 0] + su
+                    fv_ = filter_taps[k, 1] + sv
+                    tu = r.u + radius * (fu_ * ca - fv_ * sa)
+                    tv = r.v + radius * (fu_ * sa + fv_ * ca)
+                    acc += _filter_tap(linear_map, light, r, settings, tu, tv, inv_receiver, ddu, ddv)
+            else:
+                acc = _grid_filter(linear_map, light, r, settings, filter_axis, su, sv, radius, inv_receiver, ddu, ddv,
+                                   cols, rows, terms_u, terms_v)
             out[row, col] = acc / filter_taps.shape[0]
-
-
-@njit(cache=True, parallel=True)
-def _nearest_depth(linear_map):
-    """The smallest finite linear depth of all faces (+inf if the map is empty)."""
-    faces, n, _ = linear_map.shape
-    row_min = np.full(faces * n, np.inf)
-    for fr in prange(faces * n):
-        f, r = fr // n, fr % n
-        m = np.inf
-        for c in range(n):
-            z = linear_map[f, r, c]
-            if z < m:
-                m = z
-        row_min[fr] = m
-    return row_min.min()
 
 
 def pcss(gb, sm, light_size, blocker_samples, filter_samples, search, search_radius, max_search_radius,
@@ -226,16 +374,32 @@ def pcss(gb, sm, light_size, blocker_samples, filter_samples, search, search_rad
         light_width = 2.0 * math.tan(math.radians(light_size) / 2.0)
     else:
         light_width = float(light_size)
-    nearest = _nearest_depth(sm.linear_depth)
-    min_blocker_depth = float(nearest) if np.isfinite(nearest) else sm.near
-    if light.ltype == POINT:
+    pyramid = depth_pyramid(sm.linear_depth)
+    nearest = float(pyramid.low[pyramid.start[-1]:].min()) if pyramid.side[0] > 1 else \
+        float(np.min(sm.linear_depth))  # the top level holds each face's nearest depth
+    min_blocker_depth = nearest if np.isfinite(nearest) else sm.near
+    disk = light.ltype == POINT
+    if disk:
         blocker_taps, filter_taps = vogel_disk(blocker_samples), vogel_disk(filter_samples)
     else:
         blocker_taps, filter_taps = grid_taps(blocker_samples, inclusive=True), grid_taps(filter_samples)
-    settings = PcssSettings(light_width, light.ltype == POINT, search == "fixed", float(search_radius),
+    settings = PcssSettings(light_width, disk, search == "fixed", float(search_radius),
                             float(max_search_radius), float(max_filter_radius), min_blocker_depth,
                             float(blocker_bias), float(linear_bias), bool(receiver_plane), float(normal_offset),
-                            bool(rotate), int(seed))
+                            bool(rotate), int(seed), _reach(blocker_taps, disk), _reach(filter_taps, disk))
     out = np.empty(gb.mask.shape, dtype=np.float32)
-    _pcss_kernel(surfaces(gb), light, sm.linear_depth, blocker_taps, filter_taps, settings, out)
+    side = max(int(round(math.sqrt(blocker_taps.shape[0]))), int(round(math.sqrt(filter_taps.shape[0]))))
+    axes = np.zeros((2, side))
+    if not disk:  # grid_taps(m): tap j * n + i is (axis[i], axis[j])
+        for k, taps in enumerate((blocker_taps, filter_taps)):
+            n = int(round(math.sqrt(taps.shape[0])))
+            axes[k, :n] = taps[:n, 0]
+    _pcss_kernel(surfaces(gb), light, sm.linear_depth, pyramid, blocker_taps, filter_taps, axes, settings, out)
     return out
+
+
+def _reach(taps: np.ndarray, disk: bool) -> float:
+    """How far (N, 2) taps reach from the centre: the largest radius of a (rotated) disk, the
+    largest coordinate of an unrotated grid; a hair more, so rounding never leaves it."""
+    reach = np.sqrt((taps ** 2).sum(axis=1)).max() if disk else np.abs(taps).max()
+    return float(reach) * (1.0 + 1e-9)
