@@ -62,8 +62,10 @@ def _compare(depth_map, light, r, u, v, bias, use_plane, ddu, ddv):
 
 
 @njit(cache=True, inline="always")
-def _box(depth_map, light, r, bias, use_plane, ddu, ddv, half):
-    """Mean of the (2 half + 1)^2 comparisons centred on the receiver's texel (the lecture's PCF)."""
+def _box(depth_map, light, r, bias, use_plane, ddu, ddv, half, column_terms):
+    """Mean of the (2 half + 1)^2 comparisons centred on the receiver's texel (the lecture's PCF).
+
+    column_terms: scratch of at least 2 half + 1 floats for the plane's per-column part."""
     cu = math.floor(r.u) + 0.5
     cv = math.floor(r.v) + 0.5
     iu, iv = int(cu), int(cv)
@@ -71,12 +73,17 @@ def _box(depth_map, light, r, bias, use_plane, ddu, ddv, half):
     acc = 0.0
     if half <= iu < resolution - half and half <= iv < resolution - half:
         # The whole window is on the face: plain loops over rows of texels (the same
-        # arithmetic as _compare, without its per-tap bounds checks).
+        # arithmetic as _compare, without its per-tap bounds checks). The plane's depth at a
+        # tap is (depth + du * ddu) + dv * ddv: its first sum depends on the column only.
+        side = 2 * half + 1
+        for i in range(side):
+            column_terms[i] = r.depth + (cu + (i - half) - r.u) * ddu if use_plane else r.depth
         for j in range(-half, half + 1):
             dv_term = (cv + j - r.v) * ddv if use_plane else 0.0
-            for i in range(-half, half + 1):
-                dt = min(r.depth + (cu + i - r.u) * ddu + dv_term, 1.0) if use_plane else r.depth
-                acc += 1.0 if dt - bias <= depth_map[r.face, iv + j, iu + i] else 0.0
+            texels = depth_map[r.face, iv + j]
+            for i in range(side):
+                dt = min(column_terms[i] + dv_term, 1.0) if use_plane else r.depth
+                acc += 1.0 if dt - bias <= texels[iu - half + i] else 0.0
     else:
         for j in range(-half, half + 1):
             for i in range(-half, half + 1):
@@ -91,6 +98,7 @@ def _comparison_kernel(surf, light, depth_map, taps, settings, bias_settings, ou
     height, width = surf.mask.shape
     use_plane = settings.use_plane
     for row in prange(height):
+        column_terms = np.empty(max(settings.size, 1))  # the box's per-column plane terms
         for col in range(width):
             r = receiver_at(surf, light, row, col, bias_settings.normal_offset)
             if not r.inside:
@@ -103,7 +111,7 @@ def _comparison_kernel(surf, light, depth_map, taps, settings, bias_settings, ou
             if settings.kernel == 0:
                 vis = _compare(depth_map, light, r, r.u, r.v, bias, use_plane, ddu, ddv)
             elif settings.kernel == 1:
-                vis = _box(depth_map, light, r, bias, use_plane, ddu, ddv, (settings.size - 1) // 2)
+                vis = _box(depth_map, light, r, bias, use_plane, ddu, ddv, (settings.size - 1) // 2, column_terms)
             elif settings.kernel == 4:
                 # GPU hardware PCF: the four nearest texel centres, bilinearly weighted.
                 iu, iv, fu, fv = bilinear_footprint(r.u, r.v)
