@@ -30,7 +30,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..vocab.constants import MAX_SIDE
+from ..vocab.constants import MAX_REFERENCE_SAMPLES, MAX_SIDE
 from ..vocab.errors import ParameterError, closest
 from ..vocab.params import TECHNIQUE_PARAMS, check_samples, check_seed
 from ..core.scene import load_scene
@@ -219,7 +219,8 @@ def _reference_flags(p):
     add_scene(p)
     add_out(p)
     p.add_argument("--samples", type=int, default=DEFAULT_SAMPLES,
-                   help=f"soft-reference rays per pixel (default {DEFAULT_SAMPLES}; a square number stratifies best)")
+                   help=f"soft-reference rays per pixel, 1 to {MAX_REFERENCE_SAMPLES} (default {DEFAULT_SAMPLES}; "
+                        "a square number stratifies best)")
     p.add_argument("--seed", type=int, default=0, help="reference jitter seed (default 0)")
     p.add_argument("--size", metavar="WxH", help="override the camera's image size")
     p.add_argument("--map-resolution", type=int, metavar="R", help="override the shadow-map resolution")
