@@ -1,6 +1,6 @@
 """Compile (or load from Numba's on-disk cache) every kernel before the first real render.
 
-``warmup()`` runs each pass and each technique once on a tiny scene for every light type,
+``warmup()`` runs each pass, each technique and the engine-filter lookup once on a tiny scene for every light type,
 so a benchmark or a service pays the JIT cost up front, not inside its first timed render.
 """
 from __future__ import annotations
@@ -39,5 +39,7 @@ def warmup() -> float:
             for kernel in ("box", "bilinear", "vogel"):
                 visibility(gb, sm, "pcf", kernel=kernel)
             _ = sm.open_casters
+            # The engine-filter kernel (one compiled kernel for every preset and technique file).
+            visibility(gb, render_shadow_map(scene, faces="back"), "three-pcf")
         shade(scene, gb, vis)
     return time.perf_counter() - start
