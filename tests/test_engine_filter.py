@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -340,3 +341,38 @@ def test_compare_runs_engine_presets_as_rows(tmp_path):
     np.testing.assert_array_equal(rows["three-pcf"]["vis"], want)
     proc = _cli("compare", str(EXAMPLES / "demo.json"), "--techniques", "hard,three-pcx", "--out", str(tmp_path / "c"))
     assert proc.returncode == 2 and "did you mean 'three-pcf'" in proc.stderr and not (tmp_path / "c").exists()
+
+
+ENGINE_BOUNDSCHECK_SCRIPT = """
+import numba
+assert numba.config.BOUNDSCHECK, 'bounds checking is off'
+import shadowlab as sl
+from shadowlab.demo import demo_scene_dict
+for light in ({}, {'type': 'point', 'position': [0.5, 1.5, 0.2], 'resolution': 16, 'size': 0.2, 'near': 0.1}):
+    d = demo_scene_dict(width=31, height=19, resolution=23)
+    if light:
+        d['light'] = light
+    scene = sl.scene_from_dict(d)
+    gb = sl.render_gbuffer(scene)
+    for faces in ('both', 'back'):
+        sm = sl.render_shadow_map(scene, faces=faces)
+        for compare in ('nearest', 'linear', 'bilinear'):
+            for address in ('clamp', 'border_lit', 'border_shadow', 'repeat'):
+                flt = sl.engine_filter({'name': 'b', 'lookup': {'compare': compare, 'address': address,
+                                        'taps': 'list', 'offsets': [[0, 0, 1], [-40.5, 33.25, 1], [1024, -1024, 1]]},
+                                        'bias': {'normal_offset': 3, 'normal_offset_units': 'texels'},
+                                        'light_pass': {'faces': faces}})
+                sl.visibility(gb, sm, flt)
+print('ok')
+"""
+
+
+@pytest.mark.slow
+def test_engine_kernel_runs_clean_with_numba_bounds_checking(tmp_path):
+    """The engine lookup with taps far off the map (every address mode, spot and cube map)
+    under NUMBA_BOUNDSCHECK=1 (fresh cache, so it really recompiles)."""
+    env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    proc = subprocess.run([sys.executable, "-c", ENGINE_BOUNDSCHECK_SCRIPT], env=env, capture_output=True, text=True,
+                          timeout=1200)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.strip().endswith("ok")
