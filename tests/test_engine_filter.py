@@ -84,7 +84,14 @@ def naive_engine(gb, sm, flt) -> np.ndarray:
         bias = min(max(term, flt.constant) if flt.combine == "max" else flt.constant + term, flt.max_bias)
         if flt.divide_by_w and not directional:
             bias /= w
-        taps = flt.taps
+        taps = flt.taps.copy()
+        if flt.rotation == "interleaved_gradient_noise":  # Jimenez's noise of gl_FragCoord (top-left origin)
+            fx, fy = np.float32(col + 0.5), np.float32(row + 0.5)
+            ign = np.float32(52.9829189) * ((fx * np.float32(0.06711056) + fy * np.float32(0.00583715)) % np.float32(1))
+            a = float((ign % np.float32(1)) * np.float32(2 * math.pi))
+            # GLSL mat2(vec2(c, -s), vec2(s, c)) is column-major: x' = c x + s y, y' = -s x + c y
+            taps[:, 0], taps[:, 1] = (math.cos(a) * flt.taps[:, 0] + math.sin(a) * flt.taps[:, 1],
+                                      -math.sin(a) * flt.taps[:, 0] + math.cos(a) * flt.taps[:, 1])
         out[row, col] = sum(t[2] * tap(u + t[0], v + t[1], d, bias) for t in taps) / taps[:, 2].sum()
     return out
 
@@ -282,6 +289,12 @@ def test_visibility_refuses_a_map_of_the_wrong_faces_and_parameters():
     ({"name": "x", "lookup": {"taps": "list", "offsets": [[0, 0]]}}, r"lookup.offsets\[0\]"),
     ({"name": "x", "lookup": {"taps": "list", "offsets": [[0, 0, 0]]}}, "sum to 0"),
     ({"name": "x", "lookup": {"grid": 0}}, "lookup.grid"),
+    ({"name": "x", "lookup": {"taps": "vogel"}}, "lookup.count: must be an integer"),
+    ({"name": "x", "lookup": {"taps": "vogel", "count": 0}}, "lookup.count"),
+    ({"name": "x", "lookup": {"taps": "vogel", "count": 4, "radius": -1}}, "lookup.radius"),
+    ({"name": "x", "lookup": {"taps": "grid", "count": 4}}, r'lookup.count: is for taps = "vogel"'),
+    ({"name": "x", "lookup": {"taps": "vogel", "count": 4, "grid": 3}}, r'lookup.grid: is for taps = "grid"'),
+    ({"name": "x", "lookup": {"rotation": "random"}}, "lookup.rotation: must be one of none, interleaved_gradient_noise"),
     ({"name": "x", "light_pass": {"faces": "top"}}, "light_pass.faces"),
     ({"name": "pcf"}, "name: 'pcf' is one of shadowlab's own"),
     ({"lookup": {}}, "name: must be"),
@@ -302,6 +315,8 @@ def _cli(*args, cwd=None):
     ('name = "x"\n[lookup]\ncompre = "nearest"\n', ".toml", "lookup.compre: unknown key 'compre'"),
     ('{"name": "x", "bias": {"combine": "min"}}', ".json", "bias.combine: must be one of sum, max"),
     ('name = "x"\n', ".txt", "must be .toml or .json"),
+    ('name = "x"\n[lookup]\ntaps = "vogel"\ncount = 8\nrotation = "ign"\n', ".toml", "lookup.rotation: must be one of"),
+    ('name = "x"\n[lookup]\ntaps = "vogel"\ncount = 8\nradus = 2\n', ".toml", "lookup.radus: unknown key 'radus'"),
     ('name = \n', ".toml", "invalid TOML"),
 ])
 def test_cli_bad_technique_file_is_one_line_exit_2_nothing_written(tmp_path, content, suffix, message):

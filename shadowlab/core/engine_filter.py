@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..vocab.constants import (CASTER_FACES, ENGINE_ADDRESS_MODES, ENGINE_BIAS_COMBINES, ENGINE_COMPARE_MODES,
-                               ENGINE_OFFSET_SCALES, ENGINE_OFFSET_UNITS, ENGINE_SLOPE_FORMS, ENGINE_TAP_LAYOUTS, MAX_ENGINE_GRID, MAX_TAPS, MAX_TEXELS,
+                               ENGINE_OFFSET_SCALES, ENGINE_OFFSET_UNITS, ENGINE_ROTATIONS, ENGINE_SLOPE_FORMS, ENGINE_TAP_LAYOUTS, MAX_ENGINE_GRID, MAX_TAPS, MAX_TEXELS,
                                MAX_WORLD)
 from ..vocab.errors import ParameterError, ShadowlabError, closest, escape, show
 from ..vocab.params import technique_names
@@ -35,7 +35,7 @@ TOP_KEYS = ("name", "description", "source", "bias", "lookup", "light_pass")
 SOURCE_KEYS = ("engine", "repository", "file", "version", "url", "notes")
 BIAS_KEYS = ("constant", "slope", "slope_form", "combine", "divide_by_w", "normal_offset", "normal_offset_units",
              "normal_offset_scale", "max")
-LOOKUP_KEYS = ("compare", "address", "taps", "grid", "offsets", "scale")
+LOOKUP_KEYS = ("compare", "address", "taps", "grid", "offsets", "count", "radius", "scale", "rotation")
 LIGHT_PASS_KEYS = ("faces",)
 
 
@@ -53,6 +53,8 @@ class EngineFilter:
     Lookup: ``compare`` (ENGINE_COMPARE_MODES), ``address`` (ENGINE_ADDRESS_MODES), ``taps``
     an (N, 3) float64 array of (du, dv, weight), texels (u along columns, v along rows down),
     relative to the receiver's map position; visibility = sum(w lit) / sum(w).
+    ``rotation``: 'none', or 'interleaved_gradient_noise': each pixel turns the taps' (du, dv)
+    by its own angle (:func:`ign_angle` of its window position), as Godot 4's soft shadows.
     ``caster_faces``: the faces the light pass draws (CASTER_FACES).
     """
 
@@ -70,6 +72,7 @@ class EngineFilter:
     normal_offset_scale: str = "none"
     max_bias: float = 1.0
     caster_faces: str = "both"
+    rotation: str = "none"
     description: str = ""
     source: dict = field(default_factory=dict)
     path: str | None = None
@@ -77,7 +80,8 @@ class EngineFilter:
     @property
     def hard(self) -> bool:
         """True for one nearest comparison (judged against the one-ray hard reference)."""
-        return self.compare == "nearest" and len(self.taps) == 1
+        return self.compare == "nearest" and len(self.taps) == 1 and \
+            (self.rotation == "none" or not np.any(self.taps[:, :2]))
 
     def describe(self) -> dict:
         """The filter as a JSON-ready document (check.json, meta.json)."""
@@ -87,7 +91,7 @@ class EngineFilter:
                          "normal_offset": self.normal_offset, "normal_offset_units": self.normal_offset_units,
                          "normal_offset_scale": self.normal_offset_scale, "max": self.max_bias},
                 "lookup": {"compare": self.compare, "address": self.address, "taps": "list",
-                           "offsets": self.taps.tolist()},
+                           "offsets": self.taps.tolist(), "rotation": self.rotation},
                 "light_pass": {"faces": self.caster_faces}}
 
     def __str__(self) -> str:
@@ -143,19 +147,46 @@ def grid_offsets(n: int) -> np.ndarray:
     return np.stack([du.ravel(), dv.ravel(), np.ones(n * n)], axis=1)
 
 
+def vogel_offsets(count: int, radius: float) -> np.ndarray:
+    """(count, 3) taps of a Vogel disk of ``radius`` texels, equal weights: tap i at distance
+    radius sqrt(i + 1/2) / sqrt(count) and angle 2.4 i radians (Godot 4's get_vogel_disk, in
+    float32 as its C++ computes it; du = r cos, dv = r sin)."""
+    i = np.arange(count, dtype=np.float32)
+    r = np.sqrt(i + np.float32(0.5)) / np.sqrt(np.float32(count))
+    theta = i * np.float32(2.4)
+    kernel = np.stack([np.cos(theta) * r, np.sin(theta) * r], axis=1).astype(np.float64)
+    return np.concatenate([kernel * radius, np.ones((count, 1))], axis=1)
+
+
+def ign_angle(x, y):
+    """Rotation angle (radians, float32 arithmetic) of the pixel whose window position
+    (gl_FragCoord.xy, pixel centres at +0.5) is (x, y): 2 pi times the interleaved gradient
+    noise fract(52.9829189 fract(0.06711056 x + 0.00583715 y)) (Jimenez 2014; Godot 4's
+    quick_hash). Scalars or arrays."""
+    x, y = np.float32(x), np.float32(y)
+    dot = x * np.float32(0.06711056) + y * np.float32(0.00583715)
+    inner = dot - np.floor(dot)
+    outer = np.float32(52.9829189) * inner
+    return (outer - np.floor(outer)) * np.float32(2.0 * math.pi)
+
+
 def _taps(lookup, where: Where) -> np.ndarray:
     layout = _choice(lookup, "taps", ENGINE_TAP_LAYOUTS, "grid", where)
     scale = _real(lookup, "scale", 1.0, 0.0, MAX_TEXELS, where)
-    if layout == "grid":
-        if "offsets" in lookup:
-            _fail(where / "offsets", "is for taps = \"list\" (this lookup has taps = \"grid\")")
+    for key, owner in (("grid", "grid"), ("offsets", "list"), ("count", "vogel"), ("radius", "vogel")):
+        if key in lookup and layout != owner:
+            _fail(where / key, f"is for taps = \"{owner}\" (this lookup has taps = \"{layout}\")")
+    if layout == "vogel":
+        n = lookup.get("count")
+        if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= MAX_TAPS:
+            _fail(where / "count", f"must be an integer in [1, {MAX_TAPS}] (taps = \"vogel\"), got {show(n)}")
+        taps = vogel_offsets(n, _real(lookup, "radius", 1.0, 0.0, MAX_TEXELS, where))
+    elif layout == "grid":
         n = lookup.get("grid", 1)
         if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= MAX_ENGINE_GRID:
             _fail(where / "grid", f"must be an integer in [1, {MAX_ENGINE_GRID}], got {show(n)}")
         taps = grid_offsets(n)
     else:
-        if "grid" in lookup:
-            _fail(where / "grid", "is for taps = \"grid\" (this lookup has taps = \"list\")")
         offsets = lookup.get("offsets")
         if not isinstance(offsets, list) or not 1 <= len(offsets) <= MAX_TAPS:
             _fail(where / "offsets", f"must be a list of 1 to {MAX_TAPS} [du, dv, weight] taps, got {show(offsets)}")
@@ -202,7 +233,7 @@ def engine_filter(doc, source=None) -> EngineFilter:
         max_bias=_real(bias, "max", 1.0, -1.0, 1.0, wb),
         compare=_choice(lookup, "compare", ENGINE_COMPARE_MODES, "nearest", wl),
         address=_choice(lookup, "address", ENGINE_ADDRESS_MODES, "clamp", wl),
-        taps=_taps(lookup, wl),
+        taps=_taps(lookup, wl), rotation=_choice(lookup, "rotation", ENGINE_ROTATIONS, "none", wl),
         caster_faces=_choice(light_pass, "faces", CASTER_FACES, "both", where / "light_pass"))
 
 

@@ -78,7 +78,10 @@ ENGINE_COMPARE_MODES = ("nearest", "linear", "bilinear")
 ENGINE_ADDRESS_MODES = ("clamp", "border_lit", "border_shadow", "repeat")
 ENGINE_SLOPE_FORMS = ("one_minus_ndotl", "tan")
 ENGINE_BIAS_COMBINES = ("sum", "max")
-ENGINE_TAP_LAYOUTS = ("grid", "list")
+ENGINE_TAP_LAYOUTS = ("grid", "list", "vogel")
+# Per-pixel rotation of an engine filter's taps: none, or by Jimenez's interleaved gradient
+# noise of the fragment's window position (Godot 4's quick_hash(gl_FragCoord.xy)).
+ENGINE_ROTATIONS = ("none", "interleaved_gradient_noise")
 # Units of an engine filter's normal offset, and its scaling by the angle to the light.
 ENGINE_OFFSET_UNITS = ("world", "texels")
 ENGINE_OFFSET_SCALES = ("none", "sin_theta")

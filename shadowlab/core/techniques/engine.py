@@ -51,6 +51,19 @@ class EngineSettings(NamedTuple):
     offset_texels: bool
     offset_sin_theta: bool
     max_bias: float
+    rotate_ign: bool
+
+
+@njit(cache=True)
+def _ign_angle(col, row):
+    """Angle (radians) of pixel (col, row): 2 pi interleaved gradient noise of its window
+    position (col + 1/2, row + 1/2), row 0 at the top (Vulkan's gl_FragCoord), in float32 as
+    Godot 4's quick_hash computes it."""
+    x, y = np.float32(col + 0.5), np.float32(row + 0.5)
+    dot = x * np.float32(0.06711056) + y * np.float32(0.00583715)
+    inner = dot - np.float32(math.floor(dot))
+    outer = np.float32(52.9829189) * inner
+    return float((outer - np.float32(math.floor(outer))) * np.float32(2.0 * math.pi))
 
 
 @njit(cache=True)
@@ -147,10 +160,16 @@ def _engine_kernel(surf, light, depth_map, taps, s, out):
                 out[row, col] = 1.0  # background or outside the light frustum: lit
                 continue
             bias = engine_bias(light, r, s)
+            cr, sr = 1.0, 0.0
+            if s.rotate_ign:  # GLSL's mat2(vec2(c, -s), vec2(s, c)) times the tap (column-major)
+                angle = _ign_angle(col, row)
+                cr, sr = math.cos(angle), math.sin(angle)
             acc = 0.0
             for k in range(taps.shape[0]):
                 if taps[k, 2] != 0.0:
-                    acc += taps[k, 2] * _tap(depth_map, light, r, r.u + taps[k, 0], r.v + taps[k, 1], bias, s)
+                    du = cr * taps[k, 0] + sr * taps[k, 1]
+                    dv = cr * taps[k, 1] - sr * taps[k, 0]
+                    acc += taps[k, 2] * _tap(depth_map, light, r, r.u + du, r.v + dv, bias, s)
             out[row, col] = min(max(acc / total, 0.0), 1.0)
 
 
@@ -159,7 +178,8 @@ def engine_settings(flt) -> EngineSettings:
     return EngineSettings(ENGINE_COMPARE_MODES.index(flt.compare), ENGINE_ADDRESS_MODES.index(flt.address),
                           float(flt.constant), float(flt.slope), flt.slope_form == "tan", flt.combine == "max",
                           bool(flt.divide_by_w), float(flt.normal_offset), flt.normal_offset_units == "texels",
-                          flt.normal_offset_scale == "sin_theta", float(flt.max_bias))
+                          flt.normal_offset_scale == "sin_theta", float(flt.max_bias),
+                          flt.rotation == "interleaved_gradient_noise")
 
 
 def engine_visibility(gb, sm, flt) -> np.ndarray:
