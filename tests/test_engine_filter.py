@@ -51,6 +51,14 @@ def naive_engine(gb, sm, flt) -> np.ndarray:
             return depth[row % res, col % res]
         return 1.0 if flt.address == "border_lit" else 0.0
 
+    def depth_at(u, v, linear):
+        if not linear:
+            return stored(math.floor(u), math.floor(v))
+        c0, r0 = math.floor(u - 0.5), math.floor(v - 0.5)
+        fu, fv = u - 0.5 - c0, v - 0.5 - r0
+        return ((1 - fu) * (1 - fv) * stored(c0, r0) + fu * (1 - fv) * stored(c0 + 1, r0)
+                + (1 - fu) * fv * stored(c0, r0 + 1) + fu * fv * stored(c0 + 1, r0 + 1))
+
     def tap(u, v, d, bias):
         if flt.compare == "nearest":
             return float(d - bias <= stored(math.floor(u), math.floor(v)))
@@ -92,7 +100,25 @@ def naive_engine(gb, sm, flt) -> np.ndarray:
             # GLSL mat2(vec2(c, -s), vec2(s, c)) is column-major: x' = c x + s y, y' = -s x + c y
             taps[:, 0], taps[:, 1] = (math.cos(a) * flt.taps[:, 0] + math.sin(a) * flt.taps[:, 1],
                                       -math.sin(a) * flt.taps[:, 0] + math.cos(a) * flt.taps[:, 1])
-        out[row, col] = sum(t[2] * tap(u + t[0], v + t[1], d, bias) for t in taps) / taps[:, 2].sum()
+        if flt.pcss is None:
+            out[row, col] = sum(t[2] * tap(u + t[0], v + t[1], d, bias) for t in taps) / taps[:, 2].sum()
+            continue
+        pc = flt.pcss  # docs/engine-filters.md, [pcss]
+        size = pc.light_size * res if pc.light_size_units == "map" else pc.light_size
+        reads = [depth_at(u + size * a, v + size * b, pc.search_filter == "linear") for a, b in pc.search]
+        blockers = [z for z in reads if z < d - bias]
+        if not blockers:
+            continue
+        gap = d - bias - sum(blockers) / len(blockers)
+        radius = (gap + pc.penumbra_offset / res) * size
+        if flt.rotation == "babylon_get_rand":  # getRand of the light clip x, y; Babylon's y up = -v
+            cx, cy = x, y
+            a = (math.sin(cx * 12.9898 + cy * 78.233) * 43758.5453) % 1.0 * 3.1415926
+            # (x c - y s, y c + x s) with y = -v:  du' = c du + s dv, dv' = c dv - s du
+            taps[:, 0], taps[:, 1] = (math.cos(a) * flt.taps[:, 0] + math.sin(a) * flt.taps[:, 1],
+                                      math.cos(a) * flt.taps[:, 1] - math.sin(a) * flt.taps[:, 0])
+        vis = sum(t[2] * tap(u + radius * t[0], v + radius * t[1], d, bias) for t in taps) / taps[:, 2].sum()
+        out[row, col] = vis + (1 - vis) * gap if pc.blocker_falloff else vis
     return out
 
 

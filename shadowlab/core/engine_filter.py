@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..vocab.constants import (CASTER_FACES, ENGINE_ADDRESS_MODES, ENGINE_BIAS_COMBINES, ENGINE_COMPARE_MODES,
+from ..vocab.constants import (CASTER_FACES, ENGINE_ADDRESS_MODES, ENGINE_BIAS_COMBINES, ENGINE_COMPARE_MODES, ENGINE_LIGHT_SIZE_UNITS, ENGINE_SEARCH_FILTERS,
                                ENGINE_OFFSET_SCALES, ENGINE_OFFSET_UNITS, ENGINE_ROTATIONS, ENGINE_SLOPE_FORMS, ENGINE_TAP_LAYOUTS, MAX_ENGINE_GRID, MAX_TAPS, MAX_TEXELS,
                                MAX_WORLD)
 from ..vocab.errors import ParameterError, ShadowlabError, closest, escape, show
@@ -31,12 +31,34 @@ PRESET_DIR = Path(__file__).resolve().parent.parent / "presets"
 # A technique file is a few hundred bytes; a tap list of MAX_TAPS taps is well below this.
 MAX_TECHNIQUE_FILE_BYTES = 1 << 20
 
-TOP_KEYS = ("name", "description", "source", "bias", "lookup", "light_pass")
+TOP_KEYS = ("name", "description", "source", "bias", "lookup", "light_pass", "pcss")
 SOURCE_KEYS = ("engine", "repository", "file", "version", "url", "notes")
 BIAS_KEYS = ("constant", "slope", "slope_form", "combine", "divide_by_w", "normal_offset", "normal_offset_units",
              "normal_offset_scale", "max")
 LOOKUP_KEYS = ("compare", "address", "taps", "grid", "offsets", "count", "radius", "scale", "rotation")
 LIGHT_PASS_KEYS = ("faces",)
+PCSS_KEYS = ("light_size", "light_size_units", "search", "search_filter", "penumbra_offset", "blocker_falloff")
+
+
+@dataclass(frozen=True)
+class Pcss:
+    """An engine's PCSS (the [pcss] table): blocker search at ``search`` (M, 2) unit offsets
+    times ``light_size`` (texels, or a fraction of the map side with ``light_size_units``
+    'map'), read by ``search_filter``; the filter taps scaled by (d - mean blocker depth +
+    ``penumbra_offset`` / map side) x light size; ``blocker_falloff``: visibility moved
+    towards lit by d - mean blocker depth."""
+
+    light_size: float
+    light_size_units: str
+    search: np.ndarray
+    search_filter: str
+    penumbra_offset: float
+    blocker_falloff: bool
+
+    def describe(self) -> dict:
+        return {"light_size": self.light_size, "light_size_units": self.light_size_units,
+                "search": self.search.tolist(), "search_filter": self.search_filter,
+                "penumbra_offset": self.penumbra_offset, "blocker_falloff": self.blocker_falloff}
 
 
 @dataclass(frozen=True)
@@ -73,6 +95,7 @@ class EngineFilter:
     max_bias: float = 1.0
     caster_faces: str = "both"
     rotation: str = "none"
+    pcss: Pcss | None = None
     description: str = ""
     source: dict = field(default_factory=dict)
     path: str | None = None
@@ -80,7 +103,7 @@ class EngineFilter:
     @property
     def hard(self) -> bool:
         """True for one nearest comparison (judged against the one-ray hard reference)."""
-        return self.compare == "nearest" and len(self.taps) == 1 and \
+        return self.compare == "nearest" and len(self.taps) == 1 and self.pcss is None and \
             (self.rotation == "none" or not np.any(self.taps[:, :2]))
 
     def describe(self) -> dict:
@@ -92,7 +115,8 @@ class EngineFilter:
                          "normal_offset_scale": self.normal_offset_scale, "max": self.max_bias},
                 "lookup": {"compare": self.compare, "address": self.address, "taps": "list",
                            "offsets": self.taps.tolist(), "rotation": self.rotation},
-                "light_pass": {"faces": self.caster_faces}}
+                "light_pass": {"faces": self.caster_faces},
+                **({"pcss": self.pcss.describe()} if self.pcss is not None else {})}
 
     def __str__(self) -> str:
         return self.name
@@ -205,6 +229,23 @@ def _taps(lookup, where: Where) -> np.ndarray:
     return np.ascontiguousarray(taps)
 
 
+def _pcss(doc, where: Where):
+    if "pcss" not in doc:
+        return None
+    pc = _keys(doc["pcss"], PCSS_KEYS, where)
+    units = _choice(pc, "light_size_units", ENGINE_LIGHT_SIZE_UNITS, "texels", where)
+    size = _real(pc, "light_size", None, 0.0, 1.0 if units == "map" else MAX_TEXELS, where)
+    search = pc.get("search")
+    if not isinstance(search, list) or not 1 <= len(search) <= MAX_TAPS:
+        _fail(where / "search", f"must be a list of 1 to {MAX_TAPS} [du, dv] offsets, got {show(search)}")
+    for i, tap in enumerate(search):
+        if not (isinstance(tap, list) and len(tap) == 2 and all(is_real(x) and abs(x) <= 16.0 for x in tap)):
+            _fail(where / "search" / i, f"must be [du, dv] (units of the light size, within +-16), got {show(tap)}")
+    return Pcss(size, units, np.array(search, dtype=np.float64).reshape(-1, 2),
+                _choice(pc, "search_filter", ENGINE_SEARCH_FILTERS, "nearest", where),
+                _real(pc, "penumbra_offset", 0.0, 0.0, MAX_TEXELS, where), _bool(pc, "blocker_falloff", False, where))
+
+
 def engine_filter(doc, source=None) -> EngineFilter:
     """Check a parsed technique document (a dict) and build its :class:`EngineFilter`;
     ``source`` (the file) names it in errors."""
@@ -234,6 +275,7 @@ def engine_filter(doc, source=None) -> EngineFilter:
         compare=_choice(lookup, "compare", ENGINE_COMPARE_MODES, "nearest", wl),
         address=_choice(lookup, "address", ENGINE_ADDRESS_MODES, "clamp", wl),
         taps=_taps(lookup, wl), rotation=_choice(lookup, "rotation", ENGINE_ROTATIONS, "none", wl),
+        pcss=_pcss(doc, where / "pcss"),
         caster_faces=_choice(light_pass, "faces", CASTER_FACES, "both", where / "light_pass"))
 
 

@@ -165,6 +165,8 @@ class GLEngineFilter:
         with the map from GL's own culled light pass; row 0 at the top."""
         ctx, peer = self.ctx, self.peer
         taps = np.asarray(flt.taps, dtype=np.float32)
+        if flt.pcss is not None:
+            raise ValueError("the GL peer has no PCSS blocker search")
         if flt.rotation != "none":
             raise ValueError(f"the GL peer has fixed taps: rotation {flt.rotation!r} is not implemented there")
         if len(taps) > MAX_ENGINE_TAPS:

@@ -80,8 +80,13 @@ ENGINE_SLOPE_FORMS = ("one_minus_ndotl", "tan")
 ENGINE_BIAS_COMBINES = ("sum", "max")
 ENGINE_TAP_LAYOUTS = ("grid", "list", "vogel")
 # Per-pixel rotation of an engine filter's taps: none, or by Jimenez's interleaved gradient
-# noise of the fragment's window position (Godot 4's quick_hash(gl_FragCoord.xy)).
-ENGINE_ROTATIONS = ("none", "interleaved_gradient_noise")
+# noise of the fragment's window position (Godot 4's quick_hash(gl_FragCoord.xy)), or by
+# Babylon's getRand of the receiver's light clip-space x, y (its PCSS).
+ENGINE_ROTATIONS = ("none", "interleaved_gradient_noise", "babylon_get_rand")
+# An engine PCSS ([pcss]): how the blocker search reads depths, and the light size's unit
+# (texels, or a fraction of the map side).
+ENGINE_SEARCH_FILTERS = ("nearest", "linear")
+ENGINE_LIGHT_SIZE_UNITS = ("texels", "map")
 # Units of an engine filter's normal offset, and its scaling by the angle to the light.
 ENGINE_OFFSET_UNITS = ("world", "texels")
 ENGINE_OFFSET_SCALES = ("none", "sin_theta")

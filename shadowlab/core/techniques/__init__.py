@@ -31,6 +31,7 @@ from ..engine_filter import as_engine_filter
 from ..memory import check_bytes
 from .comparison import bias, hard, pcf
 from .engine import engine_visibility
+from .engine_pcss import pcss_visibility
 from .filterable import esm, vsm
 from .pcss import pcss
 from .second_depth import second_depth
@@ -242,4 +243,4 @@ def _engine(gb, sm, flt, params) -> np.ndarray:
                              f"holds {sm.caster_faces} faces: render it with render_shadow_map(scene, "
                              f"faces='{flt.caster_faces}')")
     check_bytes(gb.mask.size * 4, f"{flt.name} on a {sm.faces} x {sm.resolution}^2 shadow map")
-    return engine_visibility(gb, sm, flt)
+    return engine_visibility(gb, sm, flt) if flt.pcss is None else pcss_visibility(gb, sm, flt)
