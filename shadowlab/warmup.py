@@ -41,5 +41,6 @@ def warmup() -> float:
             _ = sm.open_casters
             # The engine-filter kernel (one compiled kernel for every preset and technique file).
             visibility(gb, render_shadow_map(scene, faces="back"), "three-pcf")
+            visibility(gb, render_shadow_map(scene, faces="front"), "babylon-pcss")  # the [pcss] kernel
         shade(scene, gb, vis)
     return time.perf_counter() - start

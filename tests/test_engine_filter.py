@@ -343,6 +343,8 @@ def _cli(*args, cwd=None):
     ('name = "x"\n', ".txt", "must be .toml or .json"),
     ('name = "x"\n[lookup]\ntaps = "vogel"\ncount = 8\nrotation = "ign"\n', ".toml", "lookup.rotation: must be one of"),
     ('name = "x"\n[lookup]\ntaps = "vogel"\ncount = 8\nradus = 2\n', ".toml", "lookup.radus: unknown key 'radus'"),
+    ('name = "x"\n[pcss]\nlight_size = 2\nsearch = [[0, 0]]\nsearch_filter = "cubic"\n', ".toml",
+     "pcss.search_filter: must be one of nearest, linear"),
     ('name = \n', ".toml", "invalid TOML"),
 ])
 def test_cli_bad_technique_file_is_one_line_exit_2_nothing_written(tmp_path, content, suffix, message):
@@ -404,6 +406,11 @@ for light in ({}, {'type': 'point', 'position': [0.5, 1.5, 0.2], 'resolution': 1
                                         'bias': {'normal_offset': 3, 'normal_offset_units': 'texels'},
                                         'light_pass': {'faces': faces}})
                 sl.visibility(gb, sm, flt)
+        for rotation in ('babylon_get_rand', 'interleaved_gradient_noise'):  # [pcss]: search and taps far off the map
+            sl.visibility(gb, sm, sl.engine_filter({'name': 'p', 'lookup': {
+                'compare': 'bilinear', 'taps': 'list', 'offsets': [[0, 0, 1], [-40.5, 33.25, 1]], 'rotation': rotation},
+                'pcss': {'light_size': 30, 'search': [[0, 0], [-2, 1.5], [10, -10]], 'search_filter': 'linear',
+                         'penumbra_offset': 10, 'blocker_falloff': True}, 'light_pass': {'faces': faces}}))
 print('ok')
 """
 
