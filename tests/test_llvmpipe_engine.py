@@ -56,7 +56,7 @@ def test_compare_and_address_modes_match_gl_samplers(gl, compare, address):
 
 
 @pytest.mark.parametrize("preset", ["three-basic", "three-pcf", "three-pcfsoft", "babylon-pcf", "filament-pcf-hard",
-                                    "filament-pcf-low"])
+                                    "filament-pcf-low", "godot-hard", "godot-soft-low", "godot-soft-ultra"])
 def test_presets_match_gl_with_its_culling(gl, preset):
     _agree(gl, spot_scene(resolution=128, width=96, height=72), sl.load_preset(preset))
 

@@ -62,6 +62,8 @@ uniform float texel_factor;          // texel world width (at unit distance if p
 uniform float constant, slope, max_bias, normal_offset;
 uniform int mode_tan, combine_max, divide_by_w, offset_texels, offset_sin;
 uniform int n_taps;
+uniform int rotate_ign;             // Godot's quick_hash(gl_FragCoord.xy), Vulkan's top-left origin
+uniform float image_height;
 uniform vec3 taps[%(max_taps)d];
 out vec4 out_vis;
 
@@ -103,9 +105,15 @@ void main() {
     float bias = combine_max == 1 ? max(term, constant) : constant + term;
     bias = min(bias, max_bias);
     if (divide_by_w == 1 && directional == 0) bias /= max(clip.w, 1e-12);
+    mat2 rot = mat2(1.0);
+    if (rotate_ign == 1) {
+        vec2 frag = vec2(gl_FragCoord.x, image_height - gl_FragCoord.y);  // GL's origin is bottom-left
+        float a = fract(52.9829189 * fract(dot(frag, vec2(0.06711056, 0.00583715)))) * 2.0 * 3.14159265358979;
+        rot = mat2(vec2(cos(a), -sin(a)), vec2(sin(a), cos(a)));
+    }
     float acc = 0.0, total = 0.0;
     for (int k = 0; k < n_taps; k++) {
-        acc += taps[k].z * tap(vec2(u, v) + taps[k].xy, d - bias);
+        acc += taps[k].z * tap(vec2(u, v) + rot * taps[k].xy, d - bias);
         total += taps[k].z;
     }
     out_vis = vec4(clamp(acc / total, 0.0, 1.0));
@@ -167,8 +175,8 @@ class GLEngineFilter:
         taps = np.asarray(flt.taps, dtype=np.float32)
         if flt.pcss is not None:
             raise ValueError("the GL peer has no PCSS blocker search")
-        if flt.rotation != "none":
-            raise ValueError(f"the GL peer has fixed taps: rotation {flt.rotation!r} is not implemented there")
+        if flt.rotation not in ("none", "interleaved_gradient_noise"):
+            raise ValueError(f"the GL peer does not implement rotation {flt.rotation!r}")
         if len(taps) > MAX_ENGINE_TAPS:
             raise ValueError(f"at most {MAX_ENGINE_TAPS} taps in the GL peer, got {len(taps)}")
         light = scene.light
@@ -221,6 +229,8 @@ class GLEngineFilter:
             set_uniform(prog, "offset_texels", int(flt.normal_offset_units == "texels"))
             set_uniform(prog, "offset_sin", int(flt.normal_offset_scale == "sin_theta"))
             set_uniform(prog, "n_taps", len(taps))
+            set_uniform(prog, "rotate_ign", int(flt.rotation == "interleaved_gradient_noise"))
+            set_uniform(prog, "image_height", float(height))
             padded = np.zeros((MAX_ENGINE_TAPS, 3), dtype="f4")
             padded[:len(taps)] = taps
             prog["taps"].write(padded.tobytes())
