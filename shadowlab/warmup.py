@@ -1,7 +1,7 @@
 """Compile (or load from Numba's on-disk cache) every kernel before the first real render,
 and say so whenever a command compiles one.
 
-``warmup()`` runs each pass and each technique once on a tiny scene for every light type,
+``warmup()`` runs each pass, each technique and the engine-filter lookups once on a tiny scene for every light type,
 so a benchmark or a service pays the JIT cost up front, not inside its first timed render;
 with ``progress`` it shows a tqdm bar over those steps (``shadowlab warmup``).
 
@@ -150,6 +150,7 @@ def warmup_steps() -> list:
             steps.append((f"{kind}: {name}", lambda s=state, n=name: _technique(s, n)))
         for kernel in PCF_KERNELS:
             steps.append((f"{kind}: pcf {kernel}", lambda s=state, k=kernel: _technique(s, "pcf", kernel=k)))
+        steps.append((f"{kind}: engine filters", lambda s=state: _engines(s)))
         steps.append((f"{kind}: open casters, shading", lambda s=state: _finish(s)))
     return steps
 
@@ -158,6 +159,15 @@ def _technique(state, name, **params):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         state["vis"] = visibility(state["gb"], state["sm"], name, **params)
+
+
+def _engines(state):
+    """The engine-filter kernels: one lookup for every preset and technique file, one [pcss]."""
+    scene, gb = state["scene"], state["gb"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        visibility(gb, render_shadow_map(scene, faces="back"), "three-pcf")
+        visibility(gb, render_shadow_map(scene, faces="front"), "babylon-pcss")
 
 
 def _finish(state):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -50,6 +51,14 @@ def naive_engine(gb, sm, flt) -> np.ndarray:
             return depth[row % res, col % res]
         return 1.0 if flt.address == "border_lit" else 0.0
 
+    def depth_at(u, v, linear):
+        if not linear:
+            return stored(math.floor(u), math.floor(v))
+        c0, r0 = math.floor(u - 0.5), math.floor(v - 0.5)
+        fu, fv = u - 0.5 - c0, v - 0.5 - r0
+        return ((1 - fu) * (1 - fv) * stored(c0, r0) + fu * (1 - fv) * stored(c0 + 1, r0)
+                + (1 - fu) * fv * stored(c0, r0 + 1) + fu * fv * stored(c0 + 1, r0 + 1))
+
     def tap(u, v, d, bias):
         if flt.compare == "nearest":
             return float(d - bias <= stored(math.floor(u), math.floor(v)))
@@ -83,8 +92,33 @@ def naive_engine(gb, sm, flt) -> np.ndarray:
         bias = min(max(term, flt.constant) if flt.combine == "max" else flt.constant + term, flt.max_bias)
         if flt.divide_by_w and not directional:
             bias /= w
-        taps = flt.taps
-        out[row, col] = sum(t[2] * tap(u + t[0], v + t[1], d, bias) for t in taps) / taps[:, 2].sum()
+        taps = flt.taps.copy()
+        if flt.rotation == "interleaved_gradient_noise":  # Jimenez's noise of gl_FragCoord (top-left origin)
+            fx, fy = np.float32(col + 0.5), np.float32(row + 0.5)
+            ign = np.float32(52.9829189) * ((fx * np.float32(0.06711056) + fy * np.float32(0.00583715)) % np.float32(1))
+            a = float((ign % np.float32(1)) * np.float32(2 * math.pi))
+            # GLSL mat2(vec2(c, -s), vec2(s, c)) is column-major: x' = c x + s y, y' = -s x + c y
+            taps[:, 0], taps[:, 1] = (math.cos(a) * flt.taps[:, 0] + math.sin(a) * flt.taps[:, 1],
+                                      -math.sin(a) * flt.taps[:, 0] + math.cos(a) * flt.taps[:, 1])
+        if flt.pcss is None:
+            out[row, col] = sum(t[2] * tap(u + t[0], v + t[1], d, bias) for t in taps) / taps[:, 2].sum()
+            continue
+        pc = flt.pcss  # docs/engine-filters.md, [pcss]
+        size = pc.light_size * res if pc.light_size_units == "map" else pc.light_size
+        reads = [depth_at(u + size * a, v + size * b, pc.search_filter == "linear") for a, b in pc.search]
+        blockers = [z for z in reads if z < d - bias]
+        if not blockers:
+            continue
+        gap = d - bias - sum(blockers) / len(blockers)
+        radius = (gap + pc.penumbra_offset / res) * size
+        if flt.rotation == "babylon_get_rand":  # getRand of the light clip x, y; Babylon's y up = -v
+            cx, cy = x, y
+            a = (math.sin(cx * 12.9898 + cy * 78.233) * 43758.5453) % 1.0 * 3.1415926
+            # (x c - y s, y c + x s) with y = -v:  du' = c du + s dv, dv' = c dv - s du
+            taps[:, 0], taps[:, 1] = (math.cos(a) * flt.taps[:, 0] + math.sin(a) * flt.taps[:, 1],
+                                      math.cos(a) * flt.taps[:, 1] - math.sin(a) * flt.taps[:, 0])
+        vis = sum(t[2] * tap(u + radius * t[0], v + radius * t[1], d, bias) for t in taps) / taps[:, 2].sum()
+        out[row, col] = vis + (1 - vis) * gap if pc.blocker_falloff else vis
     return out
 
 
@@ -281,6 +315,12 @@ def test_visibility_refuses_a_map_of_the_wrong_faces_and_parameters():
     ({"name": "x", "lookup": {"taps": "list", "offsets": [[0, 0]]}}, r"lookup.offsets\[0\]"),
     ({"name": "x", "lookup": {"taps": "list", "offsets": [[0, 0, 0]]}}, "sum to 0"),
     ({"name": "x", "lookup": {"grid": 0}}, "lookup.grid"),
+    ({"name": "x", "lookup": {"taps": "vogel"}}, "lookup.count: must be an integer"),
+    ({"name": "x", "lookup": {"taps": "vogel", "count": 0}}, "lookup.count"),
+    ({"name": "x", "lookup": {"taps": "vogel", "count": 4, "radius": -1}}, "lookup.radius"),
+    ({"name": "x", "lookup": {"taps": "grid", "count": 4}}, r'lookup.count: is for taps = "vogel"'),
+    ({"name": "x", "lookup": {"taps": "vogel", "count": 4, "grid": 3}}, r'lookup.grid: is for taps = "grid"'),
+    ({"name": "x", "lookup": {"rotation": "random"}}, "lookup.rotation: must be one of none, interleaved_gradient_noise"),
     ({"name": "x", "light_pass": {"faces": "top"}}, "light_pass.faces"),
     ({"name": "pcf"}, "name: 'pcf' is one of shadowlab's own"),
     ({"lookup": {}}, "name: must be"),
@@ -301,6 +341,10 @@ def _cli(*args, cwd=None):
     ('name = "x"\n[lookup]\ncompre = "nearest"\n', ".toml", "lookup.compre: unknown key 'compre'"),
     ('{"name": "x", "bias": {"combine": "min"}}', ".json", "bias.combine: must be one of sum, max"),
     ('name = "x"\n', ".txt", "must be .toml or .json"),
+    ('name = "x"\n[lookup]\ntaps = "vogel"\ncount = 8\nrotation = "ign"\n', ".toml", "lookup.rotation: must be one of"),
+    ('name = "x"\n[lookup]\ntaps = "vogel"\ncount = 8\nradus = 2\n', ".toml", "lookup.radus: unknown key 'radus'"),
+    ('name = "x"\n[pcss]\nlight_size = 2\nsearch = [[0, 0]]\nsearch_filter = "cubic"\n', ".toml",
+     "pcss.search_filter: must be one of nearest, linear"),
     ('name = \n', ".toml", "invalid TOML"),
 ])
 def test_cli_bad_technique_file_is_one_line_exit_2_nothing_written(tmp_path, content, suffix, message):
@@ -340,3 +384,43 @@ def test_compare_runs_engine_presets_as_rows(tmp_path):
     np.testing.assert_array_equal(rows["three-pcf"]["vis"], want)
     proc = _cli("compare", str(EXAMPLES / "demo.json"), "--techniques", "hard,three-pcx", "--out", str(tmp_path / "c"))
     assert proc.returncode == 2 and "did you mean 'three-pcf'" in proc.stderr and not (tmp_path / "c").exists()
+
+
+ENGINE_BOUNDSCHECK_SCRIPT = """
+import numba
+assert numba.config.BOUNDSCHECK, 'bounds checking is off'
+import shadowlab as sl
+from shadowlab.demo import demo_scene_dict
+for light in ({}, {'type': 'point', 'position': [0.5, 1.5, 0.2], 'resolution': 16, 'size': 0.2, 'near': 0.1}):
+    d = demo_scene_dict(width=31, height=19, resolution=23)
+    if light:
+        d['light'] = light
+    scene = sl.scene_from_dict(d)
+    gb = sl.render_gbuffer(scene)
+    for faces in ('both', 'back'):
+        sm = sl.render_shadow_map(scene, faces=faces)
+        for compare in ('nearest', 'linear', 'bilinear'):
+            for address in ('clamp', 'border_lit', 'border_shadow', 'repeat'):
+                flt = sl.engine_filter({'name': 'b', 'lookup': {'compare': compare, 'address': address,
+                                        'taps': 'list', 'offsets': [[0, 0, 1], [-40.5, 33.25, 1], [1024, -1024, 1]]},
+                                        'bias': {'normal_offset': 3, 'normal_offset_units': 'texels'},
+                                        'light_pass': {'faces': faces}})
+                sl.visibility(gb, sm, flt)
+        for rotation in ('babylon_get_rand', 'interleaved_gradient_noise'):  # [pcss]: search and taps far off the map
+            sl.visibility(gb, sm, sl.engine_filter({'name': 'p', 'lookup': {
+                'compare': 'bilinear', 'taps': 'list', 'offsets': [[0, 0, 1], [-40.5, 33.25, 1]], 'rotation': rotation},
+                'pcss': {'light_size': 30, 'search': [[0, 0], [-2, 1.5], [10, -10]], 'search_filter': 'linear',
+                         'penumbra_offset': 10, 'blocker_falloff': True}, 'light_pass': {'faces': faces}}))
+print('ok')
+"""
+
+
+@pytest.mark.slow
+def test_engine_kernel_runs_clean_with_numba_bounds_checking(tmp_path):
+    """The engine lookup with taps far off the map (every address mode, spot and cube map)
+    under NUMBA_BOUNDSCHECK=1 (fresh cache, so it really recompiles)."""
+    env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    proc = subprocess.run([sys.executable, "-c", ENGINE_BOUNDSCHECK_SCRIPT], env=env, capture_output=True, text=True,
+                          timeout=1200)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.strip().endswith("ok")

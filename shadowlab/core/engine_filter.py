@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..vocab.constants import (CASTER_FACES, ENGINE_ADDRESS_MODES, ENGINE_BIAS_COMBINES, ENGINE_COMPARE_MODES,
-                               ENGINE_OFFSET_SCALES, ENGINE_OFFSET_UNITS, ENGINE_SLOPE_FORMS, ENGINE_TAP_LAYOUTS, MAX_ENGINE_GRID, MAX_TAPS, MAX_TEXELS,
+from ..vocab.constants import (CASTER_FACES, ENGINE_ADDRESS_MODES, ENGINE_BIAS_COMBINES, ENGINE_COMPARE_MODES, ENGINE_LIGHT_SIZE_UNITS, ENGINE_SEARCH_FILTERS,
+                               ENGINE_OFFSET_SCALES, ENGINE_OFFSET_UNITS, ENGINE_ROTATIONS, ENGINE_SLOPE_FORMS, ENGINE_TAP_LAYOUTS, MAX_ENGINE_GRID, MAX_TAPS, MAX_TEXELS,
                                MAX_WORLD)
 from ..vocab.errors import ParameterError, ShadowlabError, closest, escape, show
 from ..vocab.params import technique_names
@@ -31,12 +31,34 @@ PRESET_DIR = Path(__file__).resolve().parent.parent / "presets"
 # A technique file is a few hundred bytes; a tap list of MAX_TAPS taps is well below this.
 MAX_TECHNIQUE_FILE_BYTES = 1 << 20
 
-TOP_KEYS = ("name", "description", "source", "bias", "lookup", "light_pass")
+TOP_KEYS = ("name", "description", "source", "bias", "lookup", "light_pass", "pcss")
 SOURCE_KEYS = ("engine", "repository", "file", "version", "url", "notes")
 BIAS_KEYS = ("constant", "slope", "slope_form", "combine", "divide_by_w", "normal_offset", "normal_offset_units",
              "normal_offset_scale", "max")
-LOOKUP_KEYS = ("compare", "address", "taps", "grid", "offsets", "scale")
+LOOKUP_KEYS = ("compare", "address", "taps", "grid", "offsets", "count", "radius", "scale", "rotation")
 LIGHT_PASS_KEYS = ("faces",)
+PCSS_KEYS = ("light_size", "light_size_units", "search", "search_filter", "penumbra_offset", "blocker_falloff")
+
+
+@dataclass(frozen=True)
+class Pcss:
+    """An engine's PCSS (the [pcss] table): blocker search at ``search`` (M, 2) unit offsets
+    times ``light_size`` (texels, or a fraction of the map side with ``light_size_units``
+    'map'), read by ``search_filter``; the filter taps scaled by (d - mean blocker depth +
+    ``penumbra_offset`` / map side) x light size; ``blocker_falloff``: visibility moved
+    towards lit by d - mean blocker depth."""
+
+    light_size: float
+    light_size_units: str
+    search: np.ndarray
+    search_filter: str
+    penumbra_offset: float
+    blocker_falloff: bool
+
+    def describe(self) -> dict:
+        return {"light_size": self.light_size, "light_size_units": self.light_size_units,
+                "search": self.search.tolist(), "search_filter": self.search_filter,
+                "penumbra_offset": self.penumbra_offset, "blocker_falloff": self.blocker_falloff}
 
 
 @dataclass(frozen=True)
@@ -53,6 +75,8 @@ class EngineFilter:
     Lookup: ``compare`` (ENGINE_COMPARE_MODES), ``address`` (ENGINE_ADDRESS_MODES), ``taps``
     an (N, 3) float64 array of (du, dv, weight), texels (u along columns, v along rows down),
     relative to the receiver's map position; visibility = sum(w lit) / sum(w).
+    ``rotation``: 'none', or 'interleaved_gradient_noise': each pixel turns the taps' (du, dv)
+    by its own angle (:func:`ign_angle` of its window position), as Godot 4's soft shadows.
     ``caster_faces``: the faces the light pass draws (CASTER_FACES).
     """
 
@@ -70,6 +94,8 @@ class EngineFilter:
     normal_offset_scale: str = "none"
     max_bias: float = 1.0
     caster_faces: str = "both"
+    rotation: str = "none"
+    pcss: Pcss | None = None
     description: str = ""
     source: dict = field(default_factory=dict)
     path: str | None = None
@@ -77,7 +103,8 @@ class EngineFilter:
     @property
     def hard(self) -> bool:
         """True for one nearest comparison (judged against the one-ray hard reference)."""
-        return self.compare == "nearest" and len(self.taps) == 1
+        return self.compare == "nearest" and len(self.taps) == 1 and self.pcss is None and \
+            (self.rotation == "none" or not np.any(self.taps[:, :2]))
 
     def describe(self) -> dict:
         """The filter as a JSON-ready document (check.json, meta.json)."""
@@ -87,8 +114,9 @@ class EngineFilter:
                          "normal_offset": self.normal_offset, "normal_offset_units": self.normal_offset_units,
                          "normal_offset_scale": self.normal_offset_scale, "max": self.max_bias},
                 "lookup": {"compare": self.compare, "address": self.address, "taps": "list",
-                           "offsets": self.taps.tolist()},
-                "light_pass": {"faces": self.caster_faces}}
+                           "offsets": self.taps.tolist(), "rotation": self.rotation},
+                "light_pass": {"faces": self.caster_faces},
+                **({"pcss": self.pcss.describe()} if self.pcss is not None else {})}
 
     def __str__(self) -> str:
         return self.name
@@ -143,19 +171,46 @@ def grid_offsets(n: int) -> np.ndarray:
     return np.stack([du.ravel(), dv.ravel(), np.ones(n * n)], axis=1)
 
 
+def vogel_offsets(count: int, radius: float) -> np.ndarray:
+    """(count, 3) taps of a Vogel disk of ``radius`` texels, equal weights: tap i at distance
+    radius sqrt(i + 1/2) / sqrt(count) and angle 2.4 i radians (Godot 4's get_vogel_disk, in
+    float32 as its C++ computes it; du = r cos, dv = r sin)."""
+    i = np.arange(count, dtype=np.float32)
+    r = np.sqrt(i + np.float32(0.5)) / np.sqrt(np.float32(count))
+    theta = i * np.float32(2.4)
+    kernel = np.stack([np.cos(theta) * r, np.sin(theta) * r], axis=1).astype(np.float64)
+    return np.concatenate([kernel * radius, np.ones((count, 1))], axis=1)
+
+
+def ign_angle(x, y):
+    """Rotation angle (radians, float32 arithmetic) of the pixel whose window position
+    (gl_FragCoord.xy, pixel centres at +0.5) is (x, y): 2 pi times the interleaved gradient
+    noise fract(52.9829189 fract(0.06711056 x + 0.00583715 y)) (Jimenez 2014; Godot 4's
+    quick_hash). Scalars or arrays."""
+    x, y = np.float32(x), np.float32(y)
+    dot = x * np.float32(0.06711056) + y * np.float32(0.00583715)
+    inner = dot - np.floor(dot)
+    outer = np.float32(52.9829189) * inner
+    return (outer - np.floor(outer)) * np.float32(2.0 * math.pi)
+
+
 def _taps(lookup, where: Where) -> np.ndarray:
     layout = _choice(lookup, "taps", ENGINE_TAP_LAYOUTS, "grid", where)
     scale = _real(lookup, "scale", 1.0, 0.0, MAX_TEXELS, where)
-    if layout == "grid":
-        if "offsets" in lookup:
-            _fail(where / "offsets", "is for taps = \"list\" (this lookup has taps = \"grid\")")
+    for key, owner in (("grid", "grid"), ("offsets", "list"), ("count", "vogel"), ("radius", "vogel")):
+        if key in lookup and layout != owner:
+            _fail(where / key, f"is for taps = \"{owner}\" (this lookup has taps = \"{layout}\")")
+    if layout == "vogel":
+        n = lookup.get("count")
+        if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= MAX_TAPS:
+            _fail(where / "count", f"must be an integer in [1, {MAX_TAPS}] (taps = \"vogel\"), got {show(n)}")
+        taps = vogel_offsets(n, _real(lookup, "radius", 1.0, 0.0, MAX_TEXELS, where))
+    elif layout == "grid":
         n = lookup.get("grid", 1)
         if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= MAX_ENGINE_GRID:
             _fail(where / "grid", f"must be an integer in [1, {MAX_ENGINE_GRID}], got {show(n)}")
         taps = grid_offsets(n)
     else:
-        if "grid" in lookup:
-            _fail(where / "grid", "is for taps = \"grid\" (this lookup has taps = \"list\")")
         offsets = lookup.get("offsets")
         if not isinstance(offsets, list) or not 1 <= len(offsets) <= MAX_TAPS:
             _fail(where / "offsets", f"must be a list of 1 to {MAX_TAPS} [du, dv, weight] taps, got {show(offsets)}")
@@ -172,6 +227,23 @@ def _taps(lookup, where: Where) -> np.ndarray:
             _fail(where / "offsets", "the tap weights sum to 0: at least one weight must be > 0")
     taps[:, :2] *= scale
     return np.ascontiguousarray(taps)
+
+
+def _pcss(doc, where: Where):
+    if "pcss" not in doc:
+        return None
+    pc = _keys(doc["pcss"], PCSS_KEYS, where)
+    units = _choice(pc, "light_size_units", ENGINE_LIGHT_SIZE_UNITS, "texels", where)
+    size = _real(pc, "light_size", None, 0.0, 1.0 if units == "map" else MAX_TEXELS, where)
+    search = pc.get("search")
+    if not isinstance(search, list) or not 1 <= len(search) <= MAX_TAPS:
+        _fail(where / "search", f"must be a list of 1 to {MAX_TAPS} [du, dv] offsets, got {show(search)}")
+    for i, tap in enumerate(search):
+        if not (isinstance(tap, list) and len(tap) == 2 and all(is_real(x) and abs(x) <= 16.0 for x in tap)):
+            _fail(where / "search" / i, f"must be [du, dv] (units of the light size, within +-16), got {show(tap)}")
+    return Pcss(size, units, np.array(search, dtype=np.float64).reshape(-1, 2),
+                _choice(pc, "search_filter", ENGINE_SEARCH_FILTERS, "nearest", where),
+                _real(pc, "penumbra_offset", 0.0, 0.0, MAX_TEXELS, where), _bool(pc, "blocker_falloff", False, where))
 
 
 def engine_filter(doc, source=None) -> EngineFilter:
@@ -202,7 +274,8 @@ def engine_filter(doc, source=None) -> EngineFilter:
         max_bias=_real(bias, "max", 1.0, -1.0, 1.0, wb),
         compare=_choice(lookup, "compare", ENGINE_COMPARE_MODES, "nearest", wl),
         address=_choice(lookup, "address", ENGINE_ADDRESS_MODES, "clamp", wl),
-        taps=_taps(lookup, wl),
+        taps=_taps(lookup, wl), rotation=_choice(lookup, "rotation", ENGINE_ROTATIONS, "none", wl),
+        pcss=_pcss(doc, where / "pcss"),
         caster_faces=_choice(light_pass, "faces", CASTER_FACES, "both", where / "light_pass"))
 
 
