@@ -45,6 +45,10 @@ KERNEL_GROUPS = {
     "shadowlab.core.techniques.second_depth": "the second_depth technique",
     "shadowlab.core.techniques.pcss": "the pcss technique",
     "shadowlab.core.techniques.filterable": "the vsm/esm techniques",
+    "shadowlab.core.techniques.moments": "the evsm2/evsm4/msm techniques",
+    "shadowlab.core.techniques.pyramid": "the pcss depth pyramid",
+    "shadowlab.core.techniques.engine": "the engine-filter lookup",
+    "shadowlab.core.techniques.engine_pcss": "the engine-filter pcss",
     "shadowlab.measure": "the ray-traced reference",
 }
 
