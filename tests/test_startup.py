@@ -76,7 +76,7 @@ def test_no_compile_notice_silences_an_open_notice_and_restores_it():
     ("shadowlab.core.raster", "rasterizer"), ("shadowlab.core.techniques.pcss", "pcss"),
     ("shadowlab.core.techniques.comparison", "hard/bias/pcf"), ("shadowlab.core.techniques", "buffer checks"),
     ("shadowlab.core.techniques.filterable", "vsm/esm"), ("shadowlab.measure.raygen", "reference"),
-    ("shadowlab.core.techniques.moments", "the moments technique"),
+    ("shadowlab.core.techniques.moments", "evsm2/evsm4/msm"), ("shadowlab.core.techniques.second_depth", "second_depth"),
     ("shadowlab.sweep.x", "shadowlab.sweep.x")])
 def test_kernel_groups_name_what_compiles(module, words):
     assert words in kernel_group(module)
