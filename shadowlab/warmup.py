@@ -38,6 +38,7 @@ PCF_KERNELS = ("box", "bilinear", "vogel")
 #: What a kernel's module compiles, in the words of the notice (longest module prefix wins).
 KERNEL_GROUPS = {
     "shadowlab.core.raster": "the rasterizer",
+    "shadowlab.core.raster_setup": "the rasterizer's triangle setup",
     "shadowlab.core.buffers": "the light and camera passes",
     "shadowlab.core.lightspace": "the light-space lookups",
     "shadowlab.core.techniques": "the buffer checks",
