@@ -584,7 +584,7 @@ def test_check_warns_when_theirs_is_not_the_file_of_its_set(scene, tmp_path, cap
     out = tmp_path / "o"
     assert cli.main(["render", str(scene), "--out", str(out)]) == 0
     argv = ["check", str(scene), "--theirs", str(out / "visibility.npy"), "--reference-samples", "0",
-            "--out", str(tmp_path / "c")]
+            "--no-progress", "--out", str(tmp_path / "c")]
     capsys.readouterr()
     assert cli.main(argv) == 0
     assert capsys.readouterr().err == ""

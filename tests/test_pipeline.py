@@ -197,10 +197,14 @@ def test_killed_render_leaves_no_partial_outputs(tmp_path):
     path = small_scene_file(tmp_path, resolution=2048)
     out = tmp_path / "o"
     script = textwrap.dedent(f"""
-        import os, signal, tempfile, shadowlab.core.files as o
+        import io, os, signal, tempfile, shadowlab.core.files as o
         real = o._write_file
         def write_then_die(path, data):
             if path.name == 'shadow_map.npz':
+                if callable(data):  # an archive written straight into its file
+                    buf = io.BytesIO()
+                    data(buf)
+                    data = buf.getvalue()
                 fd, tmp = tempfile.mkstemp(prefix='.' + path.name + '.', suffix='.tmp', dir=path.parent)
                 os.write(fd, data[: len(data) // 2])
                 os.kill(os.getpid(), signal.SIGKILL)

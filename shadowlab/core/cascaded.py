@@ -153,6 +153,15 @@ class CascadedShadowMap:
     def far(self) -> float:
         return self.maps[0].far
 
+    @property
+    def caster_faces(self) -> str:
+        """Which faces every cascade's light pass drew (CASTER_FACES)."""
+        return self.maps[0].caster_faces
+
+    @property
+    def depth_format(self) -> str:
+        return self.maps[0].depth_format
+
     def _stack(self, name):
         return np.concatenate([getattr(m, name) for m in self.maps])
 

@@ -21,6 +21,7 @@ from ..masks import n_dot_l
 from .conventions import Convention
 from .difference import buffer_difference
 from .files import CHANNEL_NAMES
+from ...core.cascaded import CascadedShadowMap
 from .lightcam import describe_changes, light_candidates, map_for_light
 from .msaa import MAX_SHIFT_RENDERS, SUBPIXEL, find_shift, matching_sample
 from .renders import our_buffer, shifted_shadow_map
@@ -121,6 +122,8 @@ def _map_shift_causes(scene, sm, theirs, tolerance, defined, base_fraction) -> l
 def _light_causes(kind, scene, gb, sm, technique, params, theirs, tolerance, defined, base_fraction) -> list:
     """Their light camera is another one: near/far, fov or half extent fitted to the scene's
     bounds (or, for their shadow map, near/far fitted to its depths)."""
+    if isinstance(sm, CascadedShadowMap):  # one light camera per cascade, fitted to the view: none to estimate
+        return []
     best = None
     for changes in light_candidates(scene, kind, theirs=theirs, sm=sm, defined=defined):
         try:
