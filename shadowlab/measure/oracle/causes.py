@@ -16,12 +16,12 @@ import numpy as np
 from ...vocab.constants import BIASED_TECHNIQUES
 from ...vocab.errors import ShadowlabError
 from ...vocab.params import TECHNIQUE_PARAMS, check_params
+from ...core.cascaded import CascadedShadowMap
 from ...core.engine_filter import EngineFilter, engine_bias_candidates
 from ..masks import n_dot_l
 from .conventions import Convention
 from .difference import buffer_difference
 from .files import CHANNEL_NAMES
-from ...core.cascaded import CascadedShadowMap
 from .lightcam import describe_changes, light_candidates, map_for_light
 from .msaa import MAX_SHIFT_RENDERS, SUBPIXEL, find_shift, matching_sample
 from .renders import our_buffer, shifted_shadow_map
