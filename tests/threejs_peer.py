@@ -4,7 +4,8 @@
 node_modules) and the export folder from a local HTTP server, runs Debian's chromium headless
 with SwiftShader (WebGL 2 on the CPU; /work/shared/notes/threejs-headless.md), and returns the
 float buffers the page posts back: camera window depth and the lit / unlit linear radiance,
-each (H, W) with row 0 at the top (flipped from WebGL's readback).
+each (H, W), and three's own shadow map (its RGBA8 packed depth, unpacked here), (R, R); all
+with row 0 at the top (flipped from WebGL's readback).
 """
 from __future__ import annotations
 
@@ -41,10 +42,13 @@ def available() -> str | None:
 def render_threejs(export_dir, shadow_type: str, bias: float = 0.0, timeout: float = 180.0) -> dict:
     """Render the export in ``export_dir`` with three's ``shadow_type`` ('BasicShadowMap',
     'PCFShadowMap', 'PCFSoftShadowMap') and shadow.bias ``bias``; returns {'depth', 'lit',
-    'unlit'} float64 arrays (H, W) (lit / unlit: the red channel of white-albedo Lambert)."""
+    'unlit'} float64 arrays (H, W) (lit / unlit: the red channel of white-albedo Lambert) and
+    'shadow_map', the light pass of the lit render: (R, R) float64 window depth unpacked from
+    three's RGBA8 map (1.0 where nothing was drawn), row 0 at the top as shadowlab's."""
     export_dir = Path(export_dir)
     cameras = json.loads((export_dir / "cameras.json").read_text())
     width, height = cameras["camera"]["width"], cameras["camera"]["height"]
+    size = cameras["light"]["poses"]["threejs"]["shadow"]["mapSize"]
     config = json.dumps({"width": width, "height": height, "shadow_type": shadow_type, "bias": bias,
                          "light": cameras["light"]}).encode()
     results, done, errors = {}, threading.Event(), []
@@ -81,6 +85,8 @@ def render_threejs(export_dir, shadow_type: str, bias: float = 0.0, timeout: flo
                 done.set()
             elif name == "done":
                 done.set()
+            elif name == "shadow_map":
+                results[name] = np.frombuffer(body, dtype=np.uint8).reshape(size, size, 4)
             else:
                 results[name] = np.frombuffer(body, dtype=np.float32).reshape(height, width, 4)
             self.send_response(200)
@@ -109,4 +115,17 @@ def render_threejs(export_dir, shadow_type: str, bias: float = 0.0, timeout: flo
     # WebGL reads row 0 at the bottom: flip to shadowlab's row 0 at the top.
     return {"depth": np.flipud(results["depth"][..., 0]).astype(np.float64),
             "lit": np.flipud(results["lit"][..., 0]).astype(np.float64),
-            "unlit": np.flipud(results["unlit"][..., 0]).astype(np.float64)}
+            "unlit": np.flipud(results["unlit"][..., 0]).astype(np.float64),
+            "position": np.flipud(results["position"][..., :3]).astype(np.float64),
+            "shadow_map": np.flipud(unpack_rgba_depth(results["shadow_map"]))}
+
+
+# three r170's unpackRGBAToDepth (ShaderChunk/packing.glsl.js): dot(rgba / 255, UnpackFactors4),
+# UnpackFactors4 = (255/256) / (1, 256, 256^2) and 1 / 256^3; most significant byte in r.
+UNPACK_FACTORS = np.array([255.0 / 256.0, 255.0 / 256.0 / 256.0, 255.0 / 256.0 / 65536.0, 1.0 / 16777216.0])
+
+
+def unpack_rgba_depth(packed: np.ndarray) -> np.ndarray:
+    """(R, R) float64 window depth of three's (R, R, 4) uint8 packed shadow map (packDepthToRGBA;
+    cleared to white = 1.0, nothing drawn)."""
+    return (packed.astype(np.float64) / 255.0) @ UNPACK_FACTORS

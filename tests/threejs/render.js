@@ -66,6 +66,21 @@ async function main() {
   renderer.readRenderTargetPixels(out, 0, 0, W, H, pixels);
   await post('depth', pixels);
 
+  // World position per pixel (float32, as the camera pass interpolates it): where each receiver is.
+  const positionMaterial = new THREE.ShaderMaterial({
+    vertexShader: 'varying vec3 vWorld; void main() { vec4 w = modelMatrix * vec4(position, 1.0); ' +
+      'vWorld = w.xyz; gl_Position = projectionMatrix * viewMatrix * w; }',
+    fragmentShader: 'varying vec3 vWorld; void main() { gl_FragColor = vec4(vWorld, 1.0); }',
+  });
+  const materials = meshes.map((m) => m.material);  // gltf.scene is a Group: no overrideMaterial
+  for (const m of meshes) m.material = positionMaterial;
+  renderer.setRenderTarget(out);
+  renderer.clear();
+  renderer.render(scene, camera);
+  renderer.readRenderTargetPixels(out, 0, 0, W, H, pixels);
+  await post('position', pixels);
+  meshes.forEach((m, i) => { m.material = materials[i]; });
+
   // Lit (with shadows) and unlit (receiveShadow off) radiance, linear, before any output encoding.
   for (const [name, receive] of [['lit', true], ['unlit', false]]) {
     for (const m of meshes) { m.receiveShadow = receive; m.material.needsUpdate = true; }
@@ -74,6 +89,12 @@ async function main() {
     renderer.render(scene, camera);
     renderer.readRenderTargetPixels(out, 0, 0, W, H, pixels);
     await post(name, pixels);
+    if (receive) {
+      // The light pass of that render: RGBA8 packed window depth (packDepthToRGBA), row 0 at the bottom.
+      const R = s.mapSize, packed = new Uint8Array(R * R * 4);
+      renderer.readRenderTargetPixels(light.shadow.map, 0, 0, R, R, packed);
+      await post('shadow_map', packed);
+    }
   }
   await post('done', new Float32Array(0));
 }
