@@ -13,6 +13,7 @@ locally with -m "not threejs".
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -22,12 +23,27 @@ import numpy as np
 import pytest
 
 import shadowlab as sl
+from shadowlab.core.depthformat import linear_from_window
 from shadowlab.measure.oracle import export_scene
 from tests import threejs_peer
 
 pytestmark = [pytest.mark.threejs, pytest.mark.slow]
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+# The shaded check's allowance (fraction of defined pixels). Measured at 320 x 180 with a 512^2
+# map: 9 (Basic), 34 (PCF), 53 (PCFSoft) of 28158 defined pixels differ (0.03 / 0.12 / 0.19 %),
+# all of them the two engines' rasterization precision, not the filter: on three's own shadow map
+# and three's own receiver positions each preset gives three's visibility in every pixel
+# (test_presets_are_exact_on_threes_own_buffers). SwiftShader places the camera pass's fragments
+# up to 0.02 px off the pixel centre (0.2 texel on the grazing floor, where a pixel spans about
+# 2 texels: 2 / 4 / 6 pixels are left with shadowlab's map) and leaves 4 silhouette texels of the
+# light pass empty. A wrong three.js filter differs in 232-290 pixels (0.8-1.0 %): 4x this.
+ALLOWANCE = 0.0025
+# The shadow_map check's tolerance (window depth). three's map (24-bit packed, exact to 6e-8)
+# holds the same depth planes placed a few hundredths of a texel off ours (equivalent shift median
+# 0.013, p99 0.03 texel): 2251 of 262144 texels differ beyond 1e-5, 34 beyond 5e-5, 8 beyond 1e-4
+# (on the steepest casters, 0.065 per texel) and 4 beyond 1e-3 (caster silhouettes three left empty).
+MAP_TOLERANCE = 1e-4
 PRESETS = {"BasicShadowMap": "three-basic", "PCFShadowMap": "three-pcf", "PCFSoftShadowMap": "three-pcfsoft"}
 
 
@@ -45,6 +61,16 @@ def setup(tmp_path_factory):
     scene = sl.load_scene(scene_path)
     export_scene(scene, root / "export")
     return scene, scene_path, root
+
+
+_RENDERS = {}
+
+
+def _render(root, shadow_type: str) -> dict:
+    """three's buffers of one shadow type (bias 0), rendered once per module run."""
+    if shadow_type not in _RENDERS:
+        _RENDERS[shadow_type] = threejs_peer.render_threejs(root / "export", shadow_type)
+    return _RENDERS[shadow_type]
 
 
 def _check(scene_path, out, *args) -> tuple:
@@ -66,7 +92,7 @@ def _shaded(tmp_path, result) -> list:
 def test_check_agrees_with_threejs_for_its_preset(setup, shadow_type, tmp_path, record_property):
     scene, scene_path, root = setup
     preset = PRESETS[shadow_type]
-    result = threejs_peer.render_threejs(root / "export", shadow_type)
+    result = _render(root, shadow_type)
     np.save(tmp_path / "depth.npy", result["depth"].astype(np.float32))
 
     status, report, text = _check(scene_path, tmp_path / "depth", "--kind", "depth", "--theirs",
@@ -74,7 +100,7 @@ def test_check_agrees_with_threejs_for_its_preset(setup, shadow_type, tmp_path, 
     assert status == 0, text
     shaded = _shaded(tmp_path, result)
     status, report, text = _check(scene_path, tmp_path / "vis", *shaded, "--technique", preset,
-                                  "--reference-samples", "0")
+                                  "--reference-samples", "0", "--max-fraction", str(ALLOWANCE))
     assert status == 0, text
     assert report["technique"] == preset
     excluded = report["excluded_pixels"]
@@ -88,14 +114,16 @@ def test_check_agrees_with_threejs_for_its_preset(setup, shadow_type, tmp_path, 
     vis = np.where(dark, np.nan, result["lit"] / np.where(dark, 1.0, result["unlit"])).astype(np.float32)
     np.save(tmp_path / "vis.npy", vis)
     status, nan_report, text = _check(scene_path, tmp_path / "nan", "--theirs", str(tmp_path / "vis.npy"),
-                                      "--technique", preset, "--reference-samples", "0")
+                                      "--technique", preset, "--reference-samples", "0", "--max-fraction",
+                                      str(ALLOWANCE))
     assert status == 0, text
     assert nan_report["excluded_pixels"] >= excluded * 0.9
     # A different three.js filter is told apart: PCF's 17 taps are not Basic's one.
     if shadow_type == "PCFShadowMap":
         status, report, _ = _check(scene_path, tmp_path / "other", *shaded, "--technique", "three-basic",
-                                   "--reference-samples", "0")
+                                   "--reference-samples", "0", "--max-fraction", str(ALLOWANCE))
         assert status == 1
+        record_property("pcf_render_vs_three_basic", report["result"]["count"])
 
 
 def test_check_names_a_planted_bias(setup, tmp_path):
@@ -103,16 +131,90 @@ def test_check_names_a_planted_bias(setup, tmp_path):
     # three adds shadow.bias to the receiver depth: -0.01 is a 0.01 window-depth bias, leaking light.
     result = threejs_peer.render_threejs(root / "export", "PCFShadowMap", bias=-0.01)
     status, report, text = _check(scene_path, tmp_path / "vis", *_shaded(tmp_path, result), "--technique",
-                                  "three-pcf", "--reference-samples", "0")
+                                  "three-pcf", "--reference-samples", "0", "--max-fraction", str(ALLOWANCE))
     assert status == 1, text
     assert report["likely_causes"][0]["cause"] == "bias_too_large", text
 
 
 def test_check_names_a_flipped_row_order(setup, tmp_path):
     scene, scene_path, root = setup
-    result = threejs_peer.render_threejs(root / "export", "BasicShadowMap")
+    result = _render(root, "BasicShadowMap")
     np.save(tmp_path / "depth.npy", np.flipud(result["depth"]).astype(np.float32))  # WebGL's rows, unflipped
     status, report, text = _check(scene_path, tmp_path / "depth", "--kind", "depth", "--theirs",
                                   str(tmp_path / "depth.npy"))
     assert status == 1, text
     assert "rows=bottom" in report["likely_causes"][0].get("convention", ""), text
+
+
+def _their_map(scene, preset: str, result):
+    """shadowlab's light pass for ``preset`` and the same ShadowMap holding three's depth instead.
+    The engine kernel reads only ``depth``; linear_depth is recomputed from it so the record
+    stays consistent, second_depth (three's map has none) is left empty."""
+    sm = sl.render_shadow_map(scene, faces=sl.load_preset(preset).caster_faces)
+    depth = result["shadow_map"][None].astype(np.float32)
+    linear = np.where(depth < 1.0, linear_from_window(depth.astype(np.float64), sm.light_proj), np.inf)
+    return sm, dataclasses.replace(sm, depth=depth, linear_depth=linear.astype(np.float32),
+                                   second_depth=np.ones_like(depth))
+
+
+@pytest.mark.parametrize("shadow_type", list(PRESETS))
+def test_shadow_map_check_agrees_with_threejs(setup, shadow_type, tmp_path, record_property):
+    scene, scene_path, root = setup
+    preset = PRESETS[shadow_type]
+    result = _render(root, shadow_type)
+    np.save(tmp_path / "map.npy", result["shadow_map"].astype(np.float32))
+    status, report, text = _check(scene_path, tmp_path / "map", "--kind", "shadow_map", "--theirs",
+                                  str(tmp_path / "map.npy"), "--technique", preset, "--tolerance", str(MAP_TOLERANCE))
+    assert status == 0, text
+    differ = report["result"]["count"]
+    record_property("differing_texels", differ)
+    # Beyond 1e-3 only coverage: texels three left empty (or drew) next to an empty texel of ours.
+    sm, _ = _their_map(scene, preset, result)
+    ours, ids = sm.depth[0].astype(np.float64), sm.triangle_id[0]
+    big = np.argwhere(np.abs(result["shadow_map"] - ours) > 1e-3)
+    silhouette = [(ids[max(y - 1, 0):y + 2, max(x - 1, 0):x + 2] < 0).any() for y, x in big]
+    print(f"{shadow_type} map vs {preset}: {differ} texels beyond {MAP_TOLERANCE:g}, {len(big)} beyond 1e-3 "
+          f"(at caster silhouettes: {sum(silhouette)}): {[tuple(map(int, p)) for p in big]}")
+    assert all(silhouette) and len(big) <= 8
+    # Front faces (shadowlab's own light pass keeps the nearest of both) are not three's map.
+    status, report, text = _check(scene_path, tmp_path / "front", "--kind", "shadow_map", "--theirs",
+                                  str(tmp_path / "map.npy"), "--tolerance", str(MAP_TOLERANCE))
+    assert status == 1, text
+    # Nor is the map in WebGL's row order.
+    np.save(tmp_path / "flipped.npy", np.flipud(result["shadow_map"]).astype(np.float32))
+    status, report, text = _check(scene_path, tmp_path / "flip", "--kind", "shadow_map", "--theirs",
+                                  str(tmp_path / "flipped.npy"), "--technique", preset, "--tolerance",
+                                  str(MAP_TOLERANCE))
+    assert status == 1, text
+    assert "rows=bottom" in report["likely_causes"][0].get("convention", ""), text
+
+
+@pytest.mark.parametrize("shadow_type", list(PRESETS))
+def test_presets_are_exact_on_threes_own_buffers(setup, shadow_type, record_property):
+    """The decisive test of the filter port: shadowlab's preset evaluated on three's own light
+    pass (its shadow map) and three's own receivers (the world positions its camera pass
+    interpolated) gives three's visibility in every defined pixel; what differs otherwise is
+    the two rasterizations."""
+    scene, scene_path, root = setup
+    preset = PRESETS[shadow_type]
+    result = _render(root, shadow_type)
+    sm, theirs_sm = _their_map(scene, preset, result)
+    gb = sl.render_gbuffer(scene)
+    theirs_gb = dataclasses.replace(gb, position=np.where(gb.mask[..., None], result["position"], 0.0)
+                                    .astype(np.float32))
+    lit, unlit = result["lit"].astype(np.float32), result["unlit"].astype(np.float32)
+    counts = {}
+    for name, buffers in [("ours", (sm, gb)), ("their map", (theirs_sm, gb)), ("their receivers", (sm, theirs_gb)),
+                          ("their map and receivers", (theirs_sm, theirs_gb))]:
+        res = sl.check(scene, lit, kind="shaded", unshadowed=unlit, encoding="linear", technique=preset,
+                       buffers=buffers, max_fraction=1.0)
+        counts[name] = res.report["result"]["count"]
+    print(f"{shadow_type} vs {preset}, differing pixels: {counts}")
+    record_property("differing_pixels", counts)
+    assert counts["their map and receivers"] == 0, counts
+    assert res.report["result"]["max_abs"] < 1e-3, res.report["result"]
+    # The comparison can fail: another three.js filter on the same buffers differs.
+    other = "three-basic" if preset != "three-basic" else "three-pcf"
+    res = sl.check(scene, lit, kind="shaded", unshadowed=unlit, encoding="linear", technique=other,
+                   buffers=(theirs_sm, theirs_gb))
+    assert not res.agree and res.report["result"]["count"] > 200, res.report["result"]
