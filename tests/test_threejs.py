@@ -8,8 +8,31 @@ before any output encoding). ``check --kind shaded --theirs LIT --unshadowed UNL
 them into visibility and leaves out the pixels where the unlit radiance is too dark to carry
 a ratio (facing away, outside the spot cone, background): they are counted in
 ``excluded_pixels``, never in the verdict. The same pixels stored as NaN in a visibility
-buffer give the same verdict. Run by .ci/run (which installs chromium and three); deselect
-locally with -m "not threejs".
+buffer give the same verdict.
+
+The page also reads back three's own light pass (its RGBA8 packed shadow map, unpacked as r170's
+``unpackRGBAToDepth``) and the world position its camera pass interpolates at each pixel, which
+splits any difference into filter and rasterization. Measured on the demo scene at 320 x 180,
+map 512^2 (28158 defined pixels; the three shadow types draw the same map):
+
+=============  ==============  ==================  ===========  ===============  ===============
+shadow type    shaded check    map texels beyond   on three's   on three's       on three's map
+               (pixels)        1e-5 / 1e-4 / 1e-3  map          receivers        and receivers
+=============  ==============  ==================  ===========  ===============  ===============
+Basic          9               2251 / 8 / 4        7            2                0
+PCF            34              2251 / 8 / 4        30           4                0
+PCFSoft        53              2251 / 8 / 4        48           6                0
+=============  ==============  ==================  ===========  ===============  ===============
+
+So each preset is three's filter exactly (0 pixels, max difference < 1e-3, on three's own
+buffers); what differs is SwiftShader's rasterization: its camera-pass fragments sit up to
+0.02 px off the pixel centre (up to 0.2 texel in light space on the grazing floor, where a
+pixel spans about 2 texels: most of the differing pixels), its light pass places the same
+depth planes a few hundredths of a texel off shadowlab's (depth differences up to 1.2e-4 on
+the steepest casters) and leaves 4 texels at caster silhouettes empty. The shaded checks
+therefore allow 0.25 % of the pixels (ALLOWANCE; a wrong three.js filter differs in 0.8-1.0 %)
+and the map check a depth tolerance of 1e-4 (MAP_TOLERANCE). Run by .ci/run (which installs
+chromium and three); deselect locally with -m "not threejs".
 """
 from __future__ import annotations
 
