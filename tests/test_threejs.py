@@ -26,7 +26,7 @@ PCFSoft        53              2251 / 8 / 4        48           6               
 
 So each preset is three's filter exactly (0 pixels, max difference < 1e-3, on three's own
 buffers); what differs is SwiftShader's rasterization: its camera-pass fragments sit up to
-0.02 px off the pixel centre (up to 0.2 texel in light space on the grazing floor, where a
+0.03 px off the pixel centre (up to 0.2 texel in light space on the grazing floor, where a
 pixel spans about 2 texels: most of the differing pixels), its light pass places the same
 depth planes a few hundredths of a texel off shadowlab's (depth differences up to 1.2e-4 on
 the steepest casters) and leaves 4 texels at caster silhouettes empty. The shaded checks
@@ -58,9 +58,10 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 # all of them the two engines' rasterization precision, not the filter: on three's own shadow map
 # and three's own receiver positions each preset gives three's visibility in every pixel
 # (test_presets_are_exact_on_threes_own_buffers). SwiftShader places the camera pass's fragments
-# up to 0.02 px off the pixel centre (0.2 texel on the grazing floor, where a pixel spans about
+# up to 0.03 px off the pixel centre (0.2 texel on the grazing floor, where a pixel spans about
 # 2 texels: 2 / 4 / 6 pixels are left with shadowlab's map) and leaves 4 silhouette texels of the
-# light pass empty. A wrong three.js filter differs in 232-290 pixels (0.8-1.0 %): 4x this.
+# light pass empty. A wrong three.js filter differs in 232-290 pixels (0.8-1.0 %), a planted
+# shadow.bias of -0.01 in 680 (2.4 %).
 ALLOWANCE = 0.0025
 # The shadow_map check's tolerance (window depth). three's map (24-bit packed, exact to 6e-8)
 # holds the same depth planes placed a few hundredths of a texel off ours (equivalent shift median
