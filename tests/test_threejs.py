@@ -59,8 +59,9 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 # and three's own receiver positions each preset gives three's visibility in every pixel
 # (test_presets_are_exact_on_threes_own_buffers). SwiftShader places the camera pass's fragments
 # up to 0.03 px off the pixel centre (0.2 texel on the grazing floor, where a pixel spans about
-# 2 texels: 2 / 4 / 6 pixels are left with shadowlab's map) and leaves 4 silhouette texels of the
-# light pass empty. A wrong three.js filter differs in 232-290 pixels (0.8-1.0 %), a planted
+# 2 texels): with three's receivers on shadowlab's map only 2 / 4 / 6 pixels remain, those of its
+# light pass, which places depth planes a few hundredths of a texel off and leaves 4 caster
+# silhouette texels empty. A wrong three.js filter differs in 232-290 pixels (0.8-1.0 %), a planted
 # shadow.bias of -0.01 in 680 (2.4 %).
 ALLOWANCE = 0.0025
 # The shadow_map check's tolerance (window depth). three's map (24-bit packed, exact to 6e-8)
