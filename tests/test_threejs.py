@@ -151,6 +151,27 @@ def test_check_agrees_with_threejs_for_its_preset(setup, shadow_type, tmp_path, 
         record_property("pcf_render_vs_three_basic", report["result"]["count"])
 
 
+def test_check_agrees_with_a_threejs_msaa_colour_render(setup, tmp_path):
+    """An engine that renders only colour, with MSAA on: three's lit and unlit colour in 4x
+    multisampled float targets (resolved by the driver), checked as shaded input. Without
+    --samples the silhouettes differ (109 pixels, mean |diff| 0.0011, cause: coverage); with
+    --samples 4 (OpenGL's table: WebGL's sample positions) shadowlab resolves its own 4 sample
+    renders the same way and only the camera-pass offsets of the single-sample case remain
+    (45 pixels, mean |diff| 0.00022), within the allowance above."""
+    scene, scene_path, root = setup
+    result = threejs_peer.render_threejs(root / "export", "PCFShadowMap", samples=4)
+    assert (np.abs(result["lit"] - _render(root, "PCFShadowMap")["lit"]) > 1e-4).sum() > 100  # MSAA is on
+    shaded = _shaded(tmp_path, result) + ["--technique", "three-pcf", "--reference-samples", "0",
+                                          "--max-fraction", str(ALLOWANCE)]
+    status, single, text = _check(scene_path, tmp_path / "single", *shaded)
+    assert status == 1 and "MSAA" in text, text  # the cause points at multisampling
+    status, msaa, text = _check(scene_path, tmp_path / "msaa", *shaded, "--samples", "4", "--sample-positions", "gl")
+    assert status == 0, text
+    assert msaa["result"]["count"] < 0.5 * single["result"]["count"]
+    print(f"three.js 4x MSAA colour, PCFShadowMap: {single['result']['count']} pixels differ without --samples, "
+          f"{msaa['result']['count']} with --samples 4")
+
+
 def test_check_names_a_planted_bias(setup, tmp_path):
     scene, scene_path, root = setup
     # three adds shadow.bias to the receiver depth: -0.01 is a 0.01 window-depth bias, leaking light.

@@ -39,7 +39,7 @@ def available() -> str | None:
     return None
 
 
-def render_threejs(export_dir, shadow_type: str, bias: float = 0.0, timeout: float = 180.0) -> dict:
+def render_threejs(export_dir, shadow_type: str, bias: float = 0.0, timeout: float = 180.0, samples: int = 0) -> dict:
     """Render the export in ``export_dir`` with three's ``shadow_type`` ('BasicShadowMap',
     'PCFShadowMap', 'PCFSoftShadowMap') and shadow.bias ``bias``; returns {'depth', 'lit',
     'unlit'} float64 arrays (H, W) (lit / unlit: the red channel of white-albedo Lambert) and
@@ -49,7 +49,7 @@ def render_threejs(export_dir, shadow_type: str, bias: float = 0.0, timeout: flo
     cameras = json.loads((export_dir / "cameras.json").read_text())
     width, height = cameras["camera"]["width"], cameras["camera"]["height"]
     size = cameras["light"]["poses"]["threejs"]["shadow"]["mapSize"]
-    config = json.dumps({"width": width, "height": height, "shadow_type": shadow_type, "bias": bias,
+    config = json.dumps({"width": width, "height": height, "shadow_type": shadow_type, "bias": bias, "samples": samples,
                          "light": cameras["light"]}).encode()
     results, done, errors = {}, threading.Event(), []
 

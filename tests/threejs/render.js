@@ -60,6 +60,7 @@ async function main() {
   const quadScene = new THREE.Scene();
   quadScene.add(copy);
   const out = new THREE.WebGLRenderTarget(W, H, { type: THREE.FloatType });
+  const colour = new THREE.WebGLRenderTarget(W, H, { type: THREE.FloatType, samples: cfg.samples || 0 });
   const pixels = new Float32Array(W * H * 4);
   renderer.setRenderTarget(out);
   renderer.render(quadScene, new THREE.OrthographicCamera(-1, 1, 1, -1, 0, 1));
@@ -84,10 +85,11 @@ async function main() {
   // Lit (with shadows) and unlit (receiveShadow off) radiance, linear, before any output encoding.
   for (const [name, receive] of [['lit', true], ['unlit', false]]) {
     for (const m of meshes) { m.receiveShadow = receive; m.material.needsUpdate = true; }
-    renderer.setRenderTarget(out);
+    renderer.setRenderTarget(colour);
     renderer.clear();
     renderer.render(scene, camera);
-    renderer.readRenderTargetPixels(out, 0, 0, W, H, pixels);
+    renderer.setRenderTarget(null);
+    renderer.readRenderTargetPixels(colour, 0, 0, W, H, pixels);
     await post(name, pixels);
     if (receive) {
       // The light pass of that render: RGBA8 packed window depth (packDepthToRGBA), row 0 at the bottom.
