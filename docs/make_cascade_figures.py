@@ -35,13 +35,14 @@ sys.path.insert(0, str(ROOT))
 
 from shadowlab.core.buffers import render_gbuffer, render_shadow_map  # noqa: E402
 from shadowlab.core.cascaded import CASCADE_COLOURS, cascade_picture, render_light, select_cascades  # noqa: E402
-from shadowlab.core.files import atomic_write_bytes, prepare_out_dir, save_json  # noqa: E402
+from shadowlab.core.files import prepare_out_dir, save_json  # noqa: E402
 from shadowlab.core.scene import scene_from_dict  # noqa: E402
 from shadowlab.core.shading import shade, to_srgb8  # noqa: E402
 from shadowlab.core.techniques import visibility  # noqa: E402
 from shadowlab.measure import camerapath, masks, metrics, stability  # noqa: E402
 from shadowlab.measure.aliasing import aliasing_map, aliasing_picture, aliasing_summary  # noqa: E402
 from shadowlab.measure.raytrace import RayCaster  # noqa: E402
+from shadowlab.measure.plots import pyplot, save_figure  # noqa: E402
 from shadowlab.measure.reference import reference_visibility  # noqa: E402
 
 SCENE = ROOT / "examples" / "cascades.json"
@@ -71,21 +72,11 @@ def load(cfg, resolution, **cascades):
     return cascaded, scene_from_dict(single_doc, source=str(SCENE), base_dir=SCENE.parent)
 
 
+FIG_DPI = 110  # the docs' figures are a little sharper than the reports'
+
+
 def save_fig(fig, path):
-    import io
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    atomic_write_bytes(path, buf.getvalue())
-
-
-def plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as pyplot
-
-    return pyplot
+    save_figure(fig, path, dpi=FIG_DPI)
 
 
 class Bench:
@@ -140,7 +131,7 @@ def exp_edge_error(cfg, out, numbers):
         print(f"  resolution {res}: {time.perf_counter() - t0:.1f} s")
     numbers["edge_error"] = table
     numbers["edge_error_per_cascade"] = per_cascade
-    p = plt()
+    p = pyplot()
     fig, axes = p.subplots(1, len(TECHNIQUES), figsize=(12, 3.6), sharey=False)
     for ax, tech in zip(axes, TECHNIQUES):
         rows = per_cascade[tech]
@@ -162,7 +153,7 @@ def overview(b, vs, vc, out):
     img_c, img_s = shade(b.scene, b.gb, vc), shade(b.scene, b.gb, vs)
     top = np.concatenate([to_srgb8(cascade_picture(b.index, img_c)), to_srgb8(img_s)], axis=1)
     bottom = np.concatenate([to_srgb8(img_c), to_srgb8(shade(b.scene, b.gb, b.refs["soft"]))], axis=1)
-    p = plt()
+    p = pyplot()
     fig, ax = p.subplots(figsize=(12, 6.9))
     ax.imshow(np.concatenate([top, bottom], axis=0))
     ax.set_axis_off()
@@ -181,7 +172,7 @@ def aliasing_study(b, out, numbers):
     numbers["aliasing"] = {"resolution": b.csm.resolution,
                            "single": aliasing_summary(single, b.index, both),
                            "cascades": aliasing_summary(cascaded, b.index, both)}
-    p = plt()
+    p = pyplot()
     fig, axes = p.subplots(1, 2, figsize=(12, 3.9))
     for ax, ratio, title in ((axes[0], single, "one map"), (axes[1], cascaded, "4 cascades")):
         s = aliasing_summary(ratio, b.index, both)
@@ -223,7 +214,7 @@ def exp_flicker(fcfg, out, numbers):
         numbers.setdefault("flicker_step", step.tolist())
     numbers["flicker"] = rows
     numbers["flicker_config"] = dict(fcfg, techniques=list(fcfg["techniques"]), step=list(fcfg["step"]))
-    p = plt()
+    p = pyplot()
     techs = fcfg["techniques"]
     fig, axes = p.subplots(len(techs), 2, figsize=(12, 3.4 * len(techs)), squeeze=False)
     for row, tech in enumerate(techs):
@@ -280,7 +271,7 @@ def exp_seams(cfg, out, numbers):
     numbers["seams"] = rows
     crop = seam_crop(shown[0][4], shown[0][5], shown[0][3])
     numbers["seam_crop"] = {"rows": [crop[0].start, crop[0].stop], "cols": [crop[1].start, crop[1].stop]}
-    p = plt()
+    p = pyplot()
     fig, axes = p.subplots(len(BLENDS), 4, figsize=(13, 2.2 * len(BLENDS) + 0.6))
     for k, (blend, tech, vis, ref, index, mesh_id, facing) in enumerate(shown):
         row, col = k // 2, 2 * (k % 2)

@@ -28,8 +28,9 @@ sys.path.insert(0, str(ROOT))
 
 from shadowlab.measure import masks, metrics  # noqa: E402
 from shadowlab.core.buffers import GBuffer, render_gbuffer, render_shadow_map  # noqa: E402
-from shadowlab.core.files import atomic_write_bytes, prepare_out_dir, save_json  # noqa: E402
+from shadowlab.core.files import prepare_out_dir, save_json  # noqa: E402
 from shadowlab.measure.raytrace import RayCaster  # noqa: E402
+from shadowlab.measure.plots import pyplot, save_figure  # noqa: E402
 from shadowlab.measure.reference import reference_visibility  # noqa: E402
 from shadowlab.measure.refshading import approximation_summary, reference_shading  # noqa: E402
 from shadowlab.core.scene import scene_from_dict  # noqa: E402
@@ -81,21 +82,11 @@ def build(d, name):
     return scene_from_dict(d, source=name, base_dir=ROOT / "examples")
 
 
+FIG_DPI = 110  # the docs' figures are a little sharper than the reports'
+
+
 def save_fig(fig, path):
-    import io
-
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    atomic_write_bytes(path, buf.getvalue())
-
-
-def plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as pyplot
-
-    return pyplot
+    save_figure(fig, path, dpi=FIG_DPI)
 
 
 class Bench:
@@ -130,7 +121,7 @@ def exp_acne(bench, out, numbers):
     for b in ACNE_BIASES:
         _, m = bench.measure("bias", constant_bias=b, slope_bias=0.0)
         rows[f"{b:g}"] = m["acne_by_ndotl"]
-    p = plt()
+    p = pyplot()
     fig, ax = p.subplots(figsize=(7.5, 4.2))
     centres = np.arange(len(ACNE_BINS) - 1)
     width = 0.8 / len(rows)
@@ -162,7 +153,7 @@ def exp_bias(bench, out, numbers):
             pts.append({"value": v, "acne": m["acne"], "leak": m["leak"], "gap_world": m["gap_world"],
                         "gap_texels": m["gap_texels"], "acne_grazing": m["acne_by_ndotl"][0]["acne"]})
         curves[name] = {"key": key, "fixed": fixed, "points": pts}
-    p = plt()
+    p = pyplot()
     fig, axes = p.subplots(1, 2, figsize=(12, 4.3))
     for ax, (name, c) in zip(axes, curves.items()):
         x = [pt["value"] for pt in c["points"]]
@@ -212,7 +203,7 @@ def exp_second_depth(cfg, bench, out, numbers):
             if tech == "second_depth":
                 images.append((f"{scene_name}\n{label}: acne {100 * m['acne']:.2f}% leak {100 * m['leak']:.2f}%",
                                b, vis))
-    p = plt()
+    p = pyplot()
     fig, axes = p.subplots(2, 2, figsize=(11, 6.8))
     for ax, (title, b, vis) in zip(axes.ravel(), images):
         valid, _ = masks.valid_pixels(vis, b.hard, b.gb, b.sm)
@@ -249,7 +240,7 @@ def exp_pcf(cfg, out, numbers):
     rc, cc = int((r0 + r1) / 2), int((c0 + c1) / 2)
     half = max(12, cfg["height"] // 12)
     sl = (slice(max(rc - half, 0), rc + half), slice(max(cc - 2 * half, 0), cc + 2 * half))
-    p = plt()
+    p = pyplot()
     fig, axes = p.subplots(1, len(crops) + 1, figsize=(3.0 * (len(crops) + 1), 2.6))
     for ax, (label, vis) in zip(axes, [("soft reference", b.soft)] + crops):
         ax.imshow(vis[sl], cmap="gray", vmin=0, vmax=1, interpolation="nearest")
@@ -301,7 +292,7 @@ def exp_pcss(cfg, out, numbers):
                      "reference_10_90": metrics.transition_width(xs, ref),
                      "pcss_10_90": metrics.transition_width(xs, vis)})
         profiles.append((hb, ref, vis))
-    p = plt()
+    p = pyplot()
     fig, axes = p.subplots(1, 2, figsize=(12, 4.3))
     ratio = [r["d_receiver"] / r["d_blocker"] - 1 for r in rows]
     axes[0].plot(ratio, [r["predicted_10_90"] for r in rows], "k-", lw=2, label="0.8 · s (d_r − d_b) / d_b")
@@ -351,7 +342,7 @@ def exp_depth_space(bench, out, numbers):
         m = metrics.compare(vis, bench.hard, gb, sm)
         rows[label] = {"acne": m["acne"], "leak": m["leak"], "mae": m["mae"]}
         images.append((f"{label}\nacne {100 * m['acne']:.1f}%  leak {100 * m['leak']:.1f}%", vis))
-    p = plt()
+    p = pyplot()
     fig, axes = p.subplots(1, 4, figsize=(16, 2.9))
     for ax, (title, vis) in zip(axes, images):
         ax.imshow(to_srgb8(shade(bench.scene, gb, vis)))
@@ -386,7 +377,7 @@ def exp_approximation(cfg, out, numbers):
             res = reference_shading(s, gb, cfg["samples"], brdf=brdf, shininess=APPROX_SHININESS)
             rows[f"size {size:g} / {brdf}"] = approximation_summary(res, gb)
             maps[(size, brdf)] = res
-    p = plt()
+    p = pyplot()
     picks = [(APPROX_LIGHT_SIZES[0], "lambert"), (APPROX_LIGHT_SIZES[-1], "lambert"),
              (APPROX_LIGHT_SIZES[0], "blinn_phong"), (APPROX_LIGHT_SIZES[-1], "blinn_phong")]
     fig, axes = p.subplots(2, 3, figsize=(15, 7.0), gridspec_kw={"width_ratios": [1, 1, 1.1]}, layout="constrained")

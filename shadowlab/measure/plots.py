@@ -88,7 +88,8 @@ def _thumb(img, width=THUMB_WIDTH):
 # matplotlib figures
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib's pyplot on the Agg back end (no display needed); imported on first use."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -97,9 +98,10 @@ def _pyplot():
     return plt
 
 
-def _save_fig(fig, path):
+def save_figure(fig, path, dpi: int = 100):
+    """``fig`` as a PNG at ``path`` (dots per inch ``dpi``), written atomically."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
+    fig.savefig(buf, format="png", dpi=dpi)
     atomic_write_bytes(path, buf.getvalue())
 
 
@@ -110,7 +112,7 @@ def _placeholder(ax, text):
 
 def contact_sheet(res, runs, path, title):
     """Shaded images (top) and vis - reference heat maps (bottom) of the references and ``runs``."""
-    plt = _pyplot()
+    plt = pyplot()
     import matplotlib
 
     scene, gb = res["scene"], res["gb"]
@@ -153,13 +155,13 @@ def contact_sheet(res, runs, path, title):
     if heat is not None:
         cax = fig.add_axes([0.945, 0.3, 0.012, 0.4])
         fig.colorbar(heat, cax=cax, label="vis − reference")
-    _save_fig(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
 def plot_bias_tradeoff(res, path):
     """Acne and leak fractions (left axis) and contact gap (right axis) against each bias sweep."""
-    plt = _pyplot()
+    plt = pyplot()
     groups = {}
     for r in res["runs"]:
         if r["sweep"] and r["sweep"].split(".")[1] in BIAS_KEYS and r["technique"] in HARD_TECHNIQUES + ("pcf",):
@@ -189,13 +191,13 @@ def plot_bias_tradeoff(res, path):
         ax.legend(loc="center right", fontsize=8)
         ax.set_title(f"bias trade-off: {sweep} (vs {rs[0]['reference']} reference)")
     fig.tight_layout()
-    _save_fig(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
 def plot_penumbra_profile(res, path):
     """Visibility along the profile line: both references and each base technique."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(8, 4.8))
     line = res["line"]
     if line is None:
@@ -216,13 +218,13 @@ def plot_penumbra_profile(res, path):
         ax.legend(fontsize=8, ncol=2)
         ax.set_title(f"penumbra profile {line_text(line)}")
     fig.tight_layout()
-    _save_fig(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
 def plot_error_vs_samples(res, path):
     """MAE (overall and in the penumbra) against filter taps for PCF / PCSS sweeps."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4.8))
     groups = {}
     for r in res["runs"]:
@@ -244,5 +246,5 @@ def plot_error_vs_samples(res, path):
         ax.legend(fontsize=8)
         ax.set_title("error against sample count")
     fig.tight_layout()
-    _save_fig(fig, path)
+    save_figure(fig, path)
     plt.close(fig)

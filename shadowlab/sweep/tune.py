@@ -25,7 +25,7 @@ import numpy as np
 from ..vocab.errors import ParameterError, closest
 from ..vocab.params import TECHNIQUE_PARAMS
 from ..core.files import atomic_write_bytes
-from ..measure.plots import _placeholder, _pyplot, _save_fig
+from ..measure.plots import _placeholder, pyplot, save_figure
 from .execute import as_spec, sweep
 from .objective import KNOWN_COLUMNS, parse_objective
 from .table import pandas
@@ -128,7 +128,7 @@ def _pareto_front(x, y):
 
 
 def plot_pareto(settings, best, objective, path):
-    plt = _pyplot()
+    plt = pyplot()
     techniques = list(dict.fromkeys(settings["technique"]))
     n = max(1, len(techniques))
     cols = min(3, n)
@@ -159,7 +159,7 @@ def plot_pareto(settings, best, objective, path):
         ax.legend(fontsize=7)
     fig.suptitle("objective vs time per setting (mean over its cells); lower-left is better", fontsize=10)
     fig.tight_layout()
-    _save_fig(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
 
 
@@ -182,7 +182,7 @@ def plot_parameters(ok, technique, objective, path) -> bool:
     if not swept:
         return False
     lines = [c for c in LINE_COLUMNS if rows[c].nunique() > 1]
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(swept), figsize=(5.2 * len(swept), 4.2), squeeze=False)
     groups = rows.groupby(lines, sort=True) if lines else [((), rows)]
     for ax, p in zip(axes[0], swept):
@@ -207,7 +207,7 @@ def plot_parameters(ok, technique, objective, path) -> bool:
         ax.legend(fontsize=7)
     fig.suptitle(f"{technique}: objective against each swept parameter (mean over views)", fontsize=10)
     fig.tight_layout()
-    _save_fig(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
     return True
 
