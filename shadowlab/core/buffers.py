@@ -16,12 +16,13 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..vocab.constants import CASTER_FACES, LIGHT_TYPES, MAX_SIDE
 from ..vocab.errors import ParameterError, show
 from .depthformat import check_depth_format, is_reversed, store_depth
 from .memory import RASTER_BYTES_PER_TRIANGLE, available_memory_bytes, check_bytes
+from .parallel import run_items
 from .raster import (MAP_DTYPES, OPTIONAL_MAPS, TARGET_BYTES_PER_PIXEL, RasterResult, check_maps, check_matrix,
                      check_triangles, empty_map, rasterize, rasterize_into)
 from .scene import Scene
@@ -320,11 +321,11 @@ def _caster_meshes(triangle_id, second_depth, triangle_mesh_id, n_meshes):
     return casters, False
 
 
-@njit(cache=True, parallel=True)
-def _interpolate_kernel(tri_id, triangles, corner_normals, clip_from_world, eye, width, height,
-                        position, normal, geometric_normal, materials, mask, mesh_id, albedo):
-    """Perspective-correct attributes of the visible triangle at each pixel centre (zeros on
-    background: the outputs need not be cleared).
+@njit(cache=True, _nrt=False)
+def _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, width, height,
+                     position, normal, geometric_normal, materials, mask, mesh_id, albedo, row):
+    """Row ``row`` of :func:`_interpolate_kernel`: perspective-correct attributes of the
+    visible triangle at each pixel centre (zeros on background: the outputs need not be cleared).
 
     The barycentrics come from the clip-space vertices directly (homogeneous 2D
     rasterization): b is orthogonal to (x_i - x w_i) and (y_i - y w_i), normalised to sum 1,
@@ -335,70 +336,78 @@ def _interpolate_kernel(tri_id, triangles, corner_normals, clip_from_world, eye,
     m = clip_from_world
     with_materials = mask.shape[0] != 0
     triangle_mesh_id, albedos = materials
-    for row in prange(height):
-        if with_materials:
-            _material_row(tri_id, triangle_mesh_id, albedos, mask, mesh_id, albedo, row)
-        y_ndc = 1.0 - 2.0 * (row + 0.5) / height
-        # Neighbouring pixels mostly see the same triangle: keep its clip-space vertices.
-        last = -1
-        cx0 = cy0 = cw0 = cx1 = cy1 = cw1 = cx2 = cy2 = cw2 = 0.0
-        gx = gy = gz = 0.0
-        for col in range(width):
-            t = tri_id[row, col]
-            if t < 0:
-                for k in range(3):
-                    position[row, col, k] = 0.0
-                    normal[row, col, k] = 0.0
-                    geometric_normal[row, col, k] = 0.0
-                continue
-            p0, p1, p2 = triangles[t, 0], triangles[t, 1], triangles[t, 2]
-            if t != last:
-                last = t
-                cx0 = m[0, 0] * p0[0] + m[0, 1] * p0[1] + m[0, 2] * p0[2] + m[0, 3]
-                cy0 = m[1, 0] * p0[0] + m[1, 1] * p0[1] + m[1, 2] * p0[2] + m[1, 3]
-                cw0 = m[3, 0] * p0[0] + m[3, 1] * p0[1] + m[3, 2] * p0[2] + m[3, 3]
-                cx1 = m[0, 0] * p1[0] + m[0, 1] * p1[1] + m[0, 2] * p1[2] + m[0, 3]
-                cy1 = m[1, 0] * p1[0] + m[1, 1] * p1[1] + m[1, 2] * p1[2] + m[1, 3]
-                cw1 = m[3, 0] * p1[0] + m[3, 1] * p1[1] + m[3, 2] * p1[2] + m[3, 3]
-                cx2 = m[0, 0] * p2[0] + m[0, 1] * p2[1] + m[0, 2] * p2[2] + m[0, 3]
-                cy2 = m[1, 0] * p2[0] + m[1, 1] * p2[1] + m[1, 2] * p2[2] + m[1, 3]
-                cw2 = m[3, 0] * p2[0] + m[3, 1] * p2[1] + m[3, 2] * p2[2] + m[3, 3]
-                e1x, e1y, e1z = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
-                e2x, e2y, e2z = p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]
-                gx, gy, gz = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
-                gl = np.sqrt(gx * gx + gy * gy + gz * gz)
-                if gl > 0.0:
-                    gx, gy, gz = gx / gl, gy / gl, gz / gl
-            x_ndc = 2.0 * (col + 0.5) / width - 1.0
-            a0, a1, a2 = cx0 - x_ndc * cw0, cx1 - x_ndc * cw1, cx2 - x_ndc * cw2
-            c0, c1, c2 = cy0 - y_ndc * cw0, cy1 - y_ndc * cw1, cy2 - y_ndc * cw2
-            b0 = a1 * c2 - a2 * c1
-            b1 = a2 * c0 - a0 * c2
-            b2 = a0 * c1 - a1 * c0
-            total = b0 + b1 + b2
-            if total == 0.0:
-                b0, b1, b2 = 1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0
-            else:
-                b0, b1, b2 = b0 / total, b1 / total, b2 / total
-            px = b0 * p0[0] + b1 * p1[0] + b2 * p2[0]
-            py = b0 * p0[1] + b1 * p1[1] + b2 * p2[1]
-            pz = b0 * p0[2] + b1 * p1[2] + b2 * p2[2]
-            n0, n1, n2 = corner_normals[t, 0], corner_normals[t, 1], corner_normals[t, 2]
-            sx = b0 * n0[0] + b1 * n1[0] + b2 * n2[0]
-            sy = b0 * n0[1] + b1 * n1[1] + b2 * n2[1]
-            sz = b0 * n0[2] + b1 * n1[2] + b2 * n2[2]
-            sl = np.sqrt(sx * sx + sy * sy + sz * sz)
-            if sl > 0.0:
-                sx, sy, sz = sx / sl, sy / sl, sz / sl
-            else:
-                sx, sy, sz = gx, gy, gz
-            # Two-sided surfaces: the side the camera sees is the front.
-            ox, oy, oz = gx, gy, gz
-            if gx * (eye[0] - px) + gy * (eye[1] - py) + gz * (eye[2] - pz) < 0.0:
-                ox, oy, oz, sx, sy, sz = -gx, -gy, -gz, -sx, -sy, -sz
-            position[row, col, 0], position[row, col, 1], position[row, col, 2] = px, py, pz
-            normal[row, col, 0], normal[row, col, 1], normal[row, col, 2] = sx, sy, sz
-            geometric_normal[row, col, 0], geometric_normal[row, col, 1], geometric_normal[row, col, 2] = ox, oy, oz
+    if with_materials:
+        _material_row(tri_id, triangle_mesh_id, albedos, mask, mesh_id, albedo, row)
+    y_ndc = 1.0 - 2.0 * (row + 0.5) / height
+    # Neighbouring pixels mostly see the same triangle: keep its clip-space vertices.
+    last = -1
+    cx0 = cy0 = cw0 = cx1 = cy1 = cw1 = cx2 = cy2 = cw2 = 0.0
+    gx = gy = gz = 0.0
+    for col in range(width):
+        t = tri_id[row, col]
+        if t < 0:
+            for k in range(3):
+                position[row, col, k] = 0.0
+                normal[row, col, k] = 0.0
+                geometric_normal[row, col, k] = 0.0
+            continue
+        p0, p1, p2 = triangles[t, 0], triangles[t, 1], triangles[t, 2]
+        if t != last:
+            last = t
+            cx0 = m[0, 0] * p0[0] + m[0, 1] * p0[1] + m[0, 2] * p0[2] + m[0, 3]
+            cy0 = m[1, 0] * p0[0] + m[1, 1] * p0[1] + m[1, 2] * p0[2] + m[1, 3]
+            cw0 = m[3, 0] * p0[0] + m[3, 1] * p0[1] + m[3, 2] * p0[2] + m[3, 3]
+            cx1 = m[0, 0] * p1[0] + m[0, 1] * p1[1] + m[0, 2] * p1[2] + m[0, 3]
+            cy1 = m[1, 0] * p1[0] + m[1, 1] * p1[1] + m[1, 2] * p1[2] + m[1, 3]
+            cw1 = m[3, 0] * p1[0] + m[3, 1] * p1[1] + m[3, 2] * p1[2] + m[3, 3]
+            cx2 = m[0, 0] * p2[0] + m[0, 1] * p2[1] + m[0, 2] * p2[2] + m[0, 3]
+            cy2 = m[1, 0] * p2[0] + m[1, 1] * p2[1] + m[1, 2] * p2[2] + m[1, 3]
+            cw2 = m[3, 0] * p2[0] + m[3, 1] * p2[1] + m[3, 2] * p2[2] + m[3, 3]
+            e1x, e1y, e1z = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
+            e2x, e2y, e2z = p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]
+            gx, gy, gz = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
+            gl = np.sqrt(gx * gx + gy * gy + gz * gz)
+            if gl > 0.0:
+                gx, gy, gz = gx / gl, gy / gl, gz / gl
+        x_ndc = 2.0 * (col + 0.5) / width - 1.0
+        a0, a1, a2 = cx0 - x_ndc * cw0, cx1 - x_ndc * cw1, cx2 - x_ndc * cw2
+        c0, c1, c2 = cy0 - y_ndc * cw0, cy1 - y_ndc * cw1, cy2 - y_ndc * cw2
+        b0 = a1 * c2 - a2 * c1
+        b1 = a2 * c0 - a0 * c2
+        b2 = a0 * c1 - a1 * c0
+        total = b0 + b1 + b2
+        if total == 0.0:
+            b0, b1, b2 = 1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0
+        else:
+            b0, b1, b2 = b0 / total, b1 / total, b2 / total
+        px = b0 * p0[0] + b1 * p1[0] + b2 * p2[0]
+        py = b0 * p0[1] + b1 * p1[1] + b2 * p2[1]
+        pz = b0 * p0[2] + b1 * p1[2] + b2 * p2[2]
+        n0, n1, n2 = corner_normals[t, 0], corner_normals[t, 1], corner_normals[t, 2]
+        sx = b0 * n0[0] + b1 * n1[0] + b2 * n2[0]
+        sy = b0 * n0[1] + b1 * n1[1] + b2 * n2[1]
+        sz = b0 * n0[2] + b1 * n1[2] + b2 * n2[2]
+        sl = np.sqrt(sx * sx + sy * sy + sz * sz)
+        if sl > 0.0:
+            sx, sy, sz = sx / sl, sy / sl, sz / sl
+        else:
+            sx, sy, sz = gx, gy, gz
+        # Two-sided surfaces: the side the camera sees is the front.
+        ox, oy, oz = gx, gy, gz
+        if gx * (eye[0] - px) + gy * (eye[1] - py) + gz * (eye[2] - pz) < 0.0:
+            ox, oy, oz, sx, sy, sz = -gx, -gy, -gz, -sx, -sy, -sz
+        position[row, col, 0], position[row, col, 1], position[row, col, 2] = px, py, pz
+        normal[row, col, 0], normal[row, col, 1], normal[row, col, 2] = sx, sy, sz
+        geometric_normal[row, col, 0], geometric_normal[row, col, 1], geometric_normal[row, col, 2] = ox, oy, oz
+
+
+@njit(cache=True, nogil=True)
+def _interpolate_kernel(tri_id, triangles, corner_normals, clip_from_world, eye, width, height,
+                        position, normal, geometric_normal, materials, mask, mesh_id, albedo, row_lo, row_hi):
+    """:func:`_interpolate_row` of rows [row_lo, row_hi) (run over all rows by parallel.run_items)."""
+    for row in range(row_lo, row_hi):
+        _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, width, height, position, normal,
+                         geometric_normal, materials, mask, mesh_id, albedo, row)
 
 
 def interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_from_view):
@@ -462,8 +471,8 @@ def _interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_f
         albedo = np.empty((height, width, 3), dtype=np.float32)
         outputs = (mask, mesh_id, albedo)
     if tris.shape[0]:
-        _interpolate_kernel(tid, tris, normals, clip_from_world, eye, width, height, position, normal,
-                            geometric_normal, materials, mask, mesh_id, albedo)
+        run_items(_interpolate_kernel, height, tid, tris, normals, clip_from_world, eye, width, height, position,
+                  normal, geometric_normal, materials, mask, mesh_id, albedo)
     else:
         position[:], normal[:], geometric_normal[:] = 0.0, 0.0, 0.0
         if mask.size:

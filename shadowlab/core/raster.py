@@ -32,14 +32,15 @@ import numbers
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..vocab.constants import MAX_COORDINATE, MAX_SIDE, MAX_TRIANGLES
 from ..vocab.errors import ParameterError, show
 from .memory import check_bytes
+from .parallel import run_items
 from .raster_setup import (GUARD_BAND_PX, HALF_PIXEL, PLANE_DZDX, PLANE_DZDY, PLANE_X0, PLANE_Y0, PLANE_Z0,
-                           SUB_TRIANGLE_BYTES, SUBPIXEL, SubTriangles, bin_sub_triangles, setup_kernel,
-                           sub_triangles)
+                           SUB_TRIANGLE_BYTES, SUBPIXEL, bin_sub_triangles, setup_chunks,
+                           setup_kernel, sub_triangles)
 
 # Rows per parallel work item: small enough to balance 2 cores, large enough to amortise.
 BAND_ROWS = 16
@@ -107,7 +108,7 @@ def _linear_from_window(d, m22, m23, m32, m33):
     return -z_view
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _raster_band(band, band_rows, items, start, stop, subs, target, band_id, depth_coeffs):
     """Rasterize the sub-triangles ``items[start:stop]`` into the rows of one band of ``target``
     (a RasterResult); ``depth_coeffs`` = (P22, P23, P32, P33) of the projection turn window
@@ -214,19 +215,14 @@ def _raster_band(band, band_rows, items, start, stop, subs, target, band_id, dep
                     second_depth[row, col] = z
 
 
-@njit(cache=True, parallel=True)
-def _raster_kernel(band_start, items, band_rows, subs, target, depth_coeffs):
-    """Rasterize every band in parallel: band b draws ``items[band_start[b]:band_start[b + 1]]``."""
-    n_bands = band_start.shape[0] - 1
-    # Records are passed into the parallel loop as their arrays (a parfor copies tuples by value).
-    sub_x, sub_y, sub_plane, sub_tri = subs
-    depth, second_depth, linear_depth, tri_id = target
-    scratch_rows = band_rows if tri_id.shape[0] == 0 else 0
-    for band in prange(n_bands):
-        band_id = np.empty((scratch_rows, depth.shape[1]), dtype=np.int32)
-        _raster_band(band, band_rows, items, band_start[band], band_start[band + 1],
-                     SubTriangles(sub_x, sub_y, sub_plane, sub_tri),
-                     RasterResult(depth, second_depth, linear_depth, tri_id), band_id, depth_coeffs)
+@njit(cache=True, nogil=True)
+def _raster_kernel(band_start, items, band_rows, subs, target, depth_coeffs, band_lo, band_hi):
+    """Rasterize bands [band_lo, band_hi) (run over all bands by parallel.run_items): band b
+    draws ``items[band_start[b]:band_start[b + 1]]``."""
+    band_id = np.empty((band_rows if target.triangle_id.shape[0] == 0 else 0, target.depth.shape[1]), dtype=np.int32)
+    for band in range(band_lo, band_hi):
+        _raster_band(band, band_rows, items, band_start[band], band_start[band + 1], subs, target, band_id,
+                     depth_coeffs)
 
 
 # The clip-space coordinates of every vertex stay below this magnitude, so the clipping
@@ -366,7 +362,8 @@ def rasterize_into(tris: np.ndarray, view: np.ndarray, proj: np.ndarray, target:
     gy = GUARD_BAND_PX / (0.5 * height)
     n_tris = tris.shape[0]
     counts = np.zeros(n_tris, dtype=np.int64)
-    setup_kernel(tris, m, width, height, gx, gy, counts, counts, sub_triangles(0), True)
+    n_chunks = setup_chunks(n_tris)
+    run_items(setup_kernel, n_chunks, tris, m, width, height, gx, gy, counts, counts, sub_triangles(0), True)
     offsets = np.zeros(n_tris, dtype=np.int64)
     if n_tris:
         np.cumsum(counts[:-1], out=offsets[1:])
@@ -374,8 +371,8 @@ def rasterize_into(tris: np.ndarray, view: np.ndarray, proj: np.ndarray, target:
     check_bytes(n_sub * SUB_TRIANGLE_BYTES, f"the {n_sub:,} clipped triangles of a {width}x{height} rasterization")
     subs = sub_triangles(n_sub)
     if n_sub:
-        setup_kernel(tris, m, width, height, gx, gy, counts, offsets, subs, False)
+        run_items(setup_kernel, n_chunks, tris, m, width, height, gx, gy, counts, offsets, subs, False)
     band_start, items = bin_sub_triangles(subs, height, BAND_ROWS)
     # Cleared by the kernel (1.0, 1.0, +inf, -1), band by band.
     depth_coeffs = np.array([proj[2, 2], proj[2, 3], proj[3, 2], proj[3, 3]])
-    _raster_kernel(band_start, items, BAND_ROWS, subs, target, depth_coeffs)
+    run_items(_raster_kernel, band_start.shape[0] - 1, band_start, items, BAND_ROWS, subs, target, depth_coeffs)

@@ -11,7 +11,9 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
+
+from .parallel import run_items
 
 # Window coordinates are snapped to 1/2**SUBPIXEL_BITS pixel (GL implementations use 8 bits).
 SUBPIXEL_BITS = 8
@@ -222,37 +224,50 @@ def _trivially_inside(tri, m, gx, gy):
     return True
 
 
-@njit(cache=True, parallel=True)
-def setup_kernel(triangles, clip_from_world, width, height, gx, gy, counts, offsets, subs, count_only):
-    """Clip and snap every triangle; first call counts sub-triangles, second call writes them.
+@njit(cache=True, _nrt=False)
+def _setup_chunk(triangles, clip_from_world, width, height, gx, gy, counts, offsets, subs, count_only, chunk, poly,
+                 scratch, snapped):
+    """Triangles ``chunk * SETUP_CHUNK`` up to the next chunk of :func:`setup_kernel`, with its
+    scratch (poly, scratch: (MAX_CLIP_VERTS, 4); snapped: a SnappedPolygon)."""
+    n_tris = triangles.shape[0]
+    sub_tri = subs.tri
+    for t in range(chunk * SETUP_CHUNK, min((chunk + 1) * SETUP_CHUNK, n_tris)):
+        if count_only and _trivially_inside(triangles[t], clip_from_world, gx, gy):
+            counts[t] = 1  # reserve one slot; the write pass marks it dead if it covers nothing
+            continue
+        n = _clip_triangle(triangles[t], clip_from_world, gx, gy, poly, scratch)
+        if n < 3:
+            if not count_only and counts[t] > 0:
+                sub_tri[offsets[t]] = -1  # a reserved slot that turned out empty
+            continue
+        _snap_polygon(poly, n, width, height, snapped)
+        if count_only:
+            counts[t] = _emit_fan(snapped, n, t, width, height, subs, np.int64(0))
+        elif _emit_fan(snapped, n, t, width, height, subs, offsets[t]) < counts[t]:
+            sub_tri[offsets[t]] = -1  # the reserved slot of an unclipped triangle stays empty
+
+
+@njit(cache=True, nogil=True)
+def setup_kernel(triangles, clip_from_world, width, height, gx, gy, counts, offsets, subs, count_only, chunk_lo,
+                 chunk_hi):
+    """Clip and snap the triangles of chunks [chunk_lo, chunk_hi) (SETUP_CHUNK each; run over
+    all chunks by parallel.run_items); the first call counts sub-triangles, the second writes them.
 
     gx, gy: the guard band in NDC units; counts, offsets: (T,) int64 sub-triangles of each
     input triangle and where they start in ``subs`` (a SubTriangles, empty when counting).
     """
-    n_tris = triangles.shape[0]
-    n_chunks = (n_tris + SETUP_CHUNK - 1) // SETUP_CHUNK
-    # Records are passed into the parallel loop as their arrays (a parfor copies tuples by value).
-    sub_x, sub_y, sub_plane, sub_tri = subs
-    for chunk in prange(n_chunks):
-        chunk_subs = SubTriangles(sub_x, sub_y, sub_plane, sub_tri)
-        poly = np.empty((MAX_CLIP_VERTS, 4))
-        scratch = np.empty((MAX_CLIP_VERTS, 4))
-        snapped = SnappedPolygon(np.empty(MAX_CLIP_VERTS, dtype=np.int64), np.empty(MAX_CLIP_VERTS, dtype=np.int64),
-                                 np.empty(MAX_CLIP_VERTS), np.empty(MAX_CLIP_VERTS), np.empty(MAX_CLIP_VERTS))
-        for t in range(chunk * SETUP_CHUNK, min((chunk + 1) * SETUP_CHUNK, n_tris)):
-            if count_only and _trivially_inside(triangles[t], clip_from_world, gx, gy):
-                counts[t] = 1  # reserve one slot; the write pass marks it dead if it covers nothing
-                continue
-            n = _clip_triangle(triangles[t], clip_from_world, gx, gy, poly, scratch)
-            if n < 3:
-                if not count_only and counts[t] > 0:
-                    sub_tri[offsets[t]] = -1  # a reserved slot that turned out empty
-                continue
-            _snap_polygon(poly, n, width, height, snapped)
-            if count_only:
-                counts[t] = _emit_fan(snapped, n, t, width, height, chunk_subs, 0)
-            elif _emit_fan(snapped, n, t, width, height, chunk_subs, offsets[t]) < counts[t]:
-                sub_tri[offsets[t]] = -1  # the reserved slot of an unclipped triangle stays empty
+    poly = np.empty((MAX_CLIP_VERTS, 4))
+    scratch = np.empty((MAX_CLIP_VERTS, 4))
+    snapped = SnappedPolygon(np.empty(MAX_CLIP_VERTS, dtype=np.int64), np.empty(MAX_CLIP_VERTS, dtype=np.int64),
+                             np.empty(MAX_CLIP_VERTS), np.empty(MAX_CLIP_VERTS), np.empty(MAX_CLIP_VERTS))
+    for chunk in range(chunk_lo, chunk_hi):
+        _setup_chunk(triangles, clip_from_world, width, height, gx, gy, counts, offsets, subs, count_only, chunk,
+                     poly, scratch, snapped)
+
+
+def setup_chunks(n_tris: int) -> int:
+    """How many SETUP_CHUNK chunks ``n_tris`` triangles make (setup_kernel's and the binning's items)."""
+    return (n_tris + SETUP_CHUNK - 1) // SETUP_CHUNK
 
 
 @njit(cache=True)
@@ -268,30 +283,29 @@ def _band_range(sub_y, s, height, band_rows):
     return r0 // band_rows, r1 // band_rows
 
 
-@njit(cache=True, parallel=True)
-def _bin_count(sub_y, sub_tri, height, band_rows, chunk_count):
-    """chunk_count[c, b]: sub-triangles of chunk c (SETUP_CHUNK rows) overlapping band b."""
+@njit(cache=True, _nrt=False)
+def _bin_chunk(sub_y, sub_tri, height, band_rows, c, chunk_count, chunk_fill, items):
+    """Chunk c of the binning: with an empty ``items``, count into ``chunk_count[c, b]`` the
+    sub-triangles overlapping band b; else write them from ``chunk_fill[c, b]`` on."""
     n = sub_y.shape[0]
-    for c in prange(chunk_count.shape[0]):
-        for s in range(c * SETUP_CHUNK, min((c + 1) * SETUP_CHUNK, n)):
-            if sub_tri[s] >= 0:
-                first, last = _band_range(sub_y, s, height, band_rows)
-                for b in range(first, last + 1):
+    counting = items.shape[0] == 0
+    for s in range(c * SETUP_CHUNK, min((c + 1) * SETUP_CHUNK, n)):
+        if sub_tri[s] >= 0:
+            first, last = _band_range(sub_y, s, height, band_rows)
+            for b in range(first, last + 1):
+                if counting:
                     chunk_count[c, b] += 1
+                else:
+                    items[chunk_fill[c, b]] = s
+                    chunk_fill[c, b] += 1
 
 
-@njit(cache=True, parallel=True)
-def _bin_fill(sub_y, sub_tri, height, band_rows, chunk_fill, items):
-    """Write each chunk's sub-triangles from its per-band start ``chunk_fill[c, b]`` on."""
-    n = sub_y.shape[0]
-    for c in prange(chunk_fill.shape[0]):
-        fill = chunk_fill[c]
-        for s in range(c * SETUP_CHUNK, min((c + 1) * SETUP_CHUNK, n)):
-            if sub_tri[s] >= 0:
-                first, last = _band_range(sub_y, s, height, band_rows)
-                for b in range(first, last + 1):
-                    items[fill[b]] = s
-                    fill[b] += 1
+@njit(cache=True, nogil=True)
+def _bin_kernel(sub_y, sub_tri, height, band_rows, chunk_count, items, chunk_lo, chunk_hi):
+    """:func:`_bin_chunk` of chunks [chunk_lo, chunk_hi): counts into ``chunk_count`` when
+    ``items`` is empty, else fills ``items`` from the per-band starts ``chunk_count`` holds."""
+    for c in range(chunk_lo, chunk_hi):
+        _bin_chunk(sub_y, sub_tri, height, band_rows, c, chunk_count, chunk_count, items)
 
 
 @njit(cache=True)
@@ -313,11 +327,12 @@ def bin_sub_triangles(subs: SubTriangles, height: int, band_rows: int):
     """(band_start, items): band b of ``band_rows`` rows draws sub-triangles
     ``items[band_start[b]:band_start[b + 1]]``, in input order (empty slots left out)."""
     n_bands = (height + band_rows - 1) // band_rows
-    n_chunks = (subs.tri.shape[0] + SETUP_CHUNK - 1) // SETUP_CHUNK
+    n_chunks = setup_chunks(subs.tri.shape[0])
     chunk_count = np.zeros((n_chunks, n_bands), dtype=np.int64)
-    _bin_count(subs.y, subs.tri, height, band_rows, chunk_count)
+    run_items(_bin_kernel, n_chunks, subs.y, subs.tri, height, band_rows, chunk_count, np.empty(0, dtype=np.int64))
     band_start = np.empty(n_bands + 1, dtype=np.int64)
     _bin_offsets(chunk_count, band_start)
     items = np.empty(band_start[n_bands], dtype=np.int64)
-    _bin_fill(subs.y, subs.tri, height, band_rows, chunk_count, items)
+    if items.shape[0]:
+        run_items(_bin_kernel, n_chunks, subs.y, subs.tri, height, band_rows, chunk_count, items)
     return band_start, items

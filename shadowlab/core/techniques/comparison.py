@@ -12,12 +12,13 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ...vocab.constants import KERNEL_CODES
 from ...vocab.patterns import pixel_hash, poisson_disk, vogel_disk
 from ..lightspace import light_space, receiver_depth_at_tap, resolve_texel
 from ..depthformat import is_reversed
+from ..parallel import run_items
 from .receiver import (BiasSettings, bilinear_blend, bilinear_footprint, depth_test, plane_gradient, receiver_at,
                        receiver_bias, surfaces)
 
@@ -96,45 +97,94 @@ def _box(depth_map, light, r, bias, use_plane, ddu, ddv, half, column_terms, rev
     return acc / (side * side)
 
 
-@njit(cache=True, parallel=True)
-def _comparison_kernel(surf, light, depth_map, taps, settings, bias_settings, out):
-    """Visibility of every pixel by depth comparisons (ComparisonSettings, BiasSettings) into ``out``."""
-    height, width = surf.mask.shape
-    use_plane = settings.use_plane
-    rz = settings.reversed_z
-    for row in prange(height):
-        column_terms = np.empty(max(settings.size, 1))  # the box's per-column plane terms
-        for col in range(width):
-            r = receiver_at(surf, light, row, col, bias_settings.normal_offset)
+@njit(cache=True, inline="always")
+def _receiver_terms(surf, light, row, col, bias_settings, use_plane):
+    """The receiver at pixel (row, col), its bias and (with ``use_plane``) its plane's depth
+    gradient (ddu, ddv); bias and gradient are 0 when it is not inside the light's frustum."""
+    r = receiver_at(surf, light, row, col, bias_settings.normal_offset)
+    bias, ddu, ddv = 0.0, 0.0, 0.0
+    if r.inside:
+        bias = receiver_bias(light, r, bias_settings)
+        if use_plane:
+            ddu, ddv = plane_gradient(light, r, False)
+    return r, bias, ddu, ddv
+
+
+# One kernel per tap pattern (KERNEL_CODES), over rows [row_lo, row_hi), so a technique
+# compiles only its own pattern; comparison_visibility runs them with parallel.run_items.
+# Pixels off the mask or outside the light's frustum are lit. The pixel loops run without
+# Numba's reference counting (_nrt=False: see parallel.py), so they allocate nothing.
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _single_kernel(surf, light, depth_map, taps, settings, bias_settings, out, row_lo, row_hi):
+    """One comparison at the receiver's own map position (hard, bias)."""
+    use_plane, rz = settings.use_plane, settings.reversed_z
+    for row in range(row_lo, row_hi):
+        for col in range(out.shape[1]):
+            r, bias, ddu, ddv = _receiver_terms(surf, light, row, col, bias_settings, use_plane)
+            out[row, col] = _compare(depth_map, light, r, r.u, r.v, bias, use_plane, ddu, ddv, rz) if r.inside \
+                else 1.0
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _box_rows(surf, light, depth_map, settings, bias_settings, out, row_lo, row_hi, column_terms):
+    """:func:`_box_kernel` over rows [row_lo, row_hi) with its scratch."""
+    use_plane, rz = settings.use_plane, settings.reversed_z
+    half = (settings.size - 1) // 2
+    for row in range(row_lo, row_hi):
+        for col in range(out.shape[1]):
+            r, bias, ddu, ddv = _receiver_terms(surf, light, row, col, bias_settings, use_plane)
+            out[row, col] = _box(depth_map, light, r, bias, use_plane, ddu, ddv, half, column_terms, rz) \
+                if r.inside else 1.0
+
+
+@njit(cache=True, nogil=True)
+def _box_kernel(surf, light, depth_map, taps, settings, bias_settings, out, row_lo, row_hi):
+    """The mean over a box of ``settings.size``^2 texels (the lecture's PCF)."""
+    column_terms = np.empty(max(settings.size, 1))  # the box's per-column plane terms
+    _box_rows(surf, light, depth_map, settings, bias_settings, out, row_lo, row_hi, column_terms)
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _bilinear_kernel(surf, light, depth_map, taps, settings, bias_settings, out, row_lo, row_hi):
+    """GPU hardware PCF: the four nearest texel centres, bilinearly weighted."""
+    use_plane, rz = settings.use_plane, settings.reversed_z
+    for row in range(row_lo, row_hi):
+        for col in range(out.shape[1]):
+            r, bias, ddu, ddv = _receiver_terms(surf, light, row, col, bias_settings, use_plane)
             if not r.inside:
-                out[row, col] = 1.0  # background or outside the light frustum: lit
+                out[row, col] = 1.0
                 continue
-            bias = receiver_bias(light, r, bias_settings)
-            ddu, ddv = 0.0, 0.0
-            if use_plane:
-                ddu, ddv = plane_gradient(light, r, False)
-            if settings.kernel == 0:
-                vis = _compare(depth_map, light, r, r.u, r.v, bias, use_plane, ddu, ddv, rz)
-            elif settings.kernel == 1:
-                vis = _box(depth_map, light, r, bias, use_plane, ddu, ddv, (settings.size - 1) // 2, column_terms, rz)
-            elif settings.kernel == 4:
-                # GPU hardware PCF: the four nearest texel centres, bilinearly weighted.
-                iu, iv, fu, fv = bilinear_footprint(r.u, r.v)
-                vis = bilinear_blend(_compare(depth_map, light, r, iu + 0.5, iv + 0.5, bias, use_plane, ddu, ddv, rz),
-                                     _compare(depth_map, light, r, iu + 1.5, iv + 0.5, bias, use_plane, ddu, ddv, rz),
-                                     _compare(depth_map, light, r, iu + 0.5, iv + 1.5, bias, use_plane, ddu, ddv, rz),
-                                     _compare(depth_map, light, r, iu + 1.5, iv + 1.5, bias, use_plane, ddu, ddv, rz),
-                                     fu, fv)
-            else:
-                angle = 2.0 * math.pi * pixel_hash(row, col, settings.seed) if settings.rotate else 0.0
-                ca, sa = math.cos(angle), math.sin(angle)
-                acc = 0.0
-                for k in range(taps.shape[0]):
-                    tu = taps[k, 0] * ca - taps[k, 1] * sa
-                    tv = taps[k, 0] * sa + taps[k, 1] * ca
-                    acc += _compare(depth_map, light, r, r.u + tu, r.v + tv, bias, use_plane, ddu, ddv, rz)
-                vis = acc / taps.shape[0]
-            out[row, col] = vis
+            iu, iv, fu, fv = bilinear_footprint(r.u, r.v)
+            out[row, col] = bilinear_blend(
+                _compare(depth_map, light, r, iu + 0.5, iv + 0.5, bias, use_plane, ddu, ddv, rz),
+                _compare(depth_map, light, r, iu + 1.5, iv + 0.5, bias, use_plane, ddu, ddv, rz),
+                _compare(depth_map, light, r, iu + 0.5, iv + 1.5, bias, use_plane, ddu, ddv, rz),
+                _compare(depth_map, light, r, iu + 1.5, iv + 1.5, bias, use_plane, ddu, ddv, rz), fu, fv)
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _disk_kernel(surf, light, depth_map, taps, settings, bias_settings, out, row_lo, row_hi):
+    """The mean over disk taps (texel offsets), optionally rotated per pixel."""
+    use_plane, rz = settings.use_plane, settings.reversed_z
+    for row in range(row_lo, row_hi):
+        for col in range(out.shape[1]):
+            r, bias, ddu, ddv = _receiver_terms(surf, light, row, col, bias_settings, use_plane)
+            if not r.inside:
+                out[row, col] = 1.0
+                continue
+            angle = 2.0 * math.pi * pixel_hash(row, col, settings.seed) if settings.rotate else 0.0
+            ca, sa = math.cos(angle), math.sin(angle)
+            acc = 0.0
+            for k in range(taps.shape[0]):
+                tu = taps[k, 0] * ca - taps[k, 1] * sa
+                tv = taps[k, 0] * sa + taps[k, 1] * ca
+                acc += _compare(depth_map, light, r, r.u + tu, r.v + tv, bias, use_plane, ddu, ddv, rz)
+            out[row, col] = acc / taps.shape[0]
+
+
+# The kernel of each KERNEL_CODES value (every other code is a disk of taps).
+_KERNELS = {0: _single_kernel, 1: _box_kernel, 4: _bilinear_kernel}
 
 
 def comparison_visibility(gb, sm, kernel="single", size=1, taps=None, rotate=False, seed=0, constant_bias=0.0,
@@ -148,7 +198,8 @@ def comparison_visibility(gb, sm, kernel="single", size=1, taps=None, rotate=Fal
                         float(normal_offset))
     settings = ComparisonSettings(KERNEL_CODES[kernel], int(size), bool(rotate), int(seed), bool(receiver_plane),
                                   is_reversed(sm.depth_format))
-    _comparison_kernel(surfaces(gb), light_space(sm), sm.depth, taps, settings, bias, out)
+    kernel = _KERNELS.get(settings.kernel, _disk_kernel)
+    run_items(kernel, out.shape[0], surfaces(gb), light_space(sm), sm.depth, taps, settings, bias, out)
     return out
 
 
