@@ -24,6 +24,7 @@ from .core.techniques import visibility
 from .core.shading import depth_to_gray8, shade, to_srgb8
 from .core.files import OutputSet
 from .measure.aliasing import aliasing_map, aliasing_picture
+from . import compile_ahead
 
 #: The files of a render, and with ``pictures`` (always for demo) the pictures (docs/outputs.md).
 RENDER_FILES = ("visibility.npy", "gbuffer.npz", "shadow_map.npz", "image.png", "meta.json")
@@ -44,10 +45,14 @@ def render(scene: Scene, technique: str = "hard", overrides: dict | None = None)
     params = {} if flt is not None else scene.technique_params(technique, overrides)
     if flt is not None and overrides:
         raise ParameterError(f"engine filter '{flt.name}' takes no parameters: edit its technique file")
+    faces = flt.caster_faces if flt is not None else "both"
+    # A cold cache: the technique compiles in a second process while the passes compile here.
+    ahead = compile_ahead.start(scene, flt if flt is not None else technique, params, faces)
     t0 = time.perf_counter()
-    sm = render_light(scene, faces=flt.caster_faces if flt is not None else "both")
+    sm = render_light(scene, faces=faces)
     t1 = time.perf_counter()
     gb = render_gbuffer(scene)
+    compile_ahead.finish(ahead)
     t2 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

@@ -116,6 +116,39 @@ def test_a_cold_cache_demo_says_once_that_it_compiles_and_a_warm_one_says_nothin
     assert runs[1] == []
 
 
+_RECORD_COMPILES = textwrap.dedent("""
+    import io, json, sys
+    from shadowlab.cli import main
+    from shadowlab.warmup import compile_notice
+    with compile_notice(io.StringIO()) as notice:
+        status = main(sys.argv[1:])
+    print(json.dumps(notice.compiled))
+    sys.exit(status)
+""")
+
+
+@pytest.mark.slow
+def test_a_cold_demo_compiles_its_technique_in_a_second_process_with_the_same_result(tmp_path):
+    """shadowlab.compile_ahead: on an empty cache the technique's kernels compile in the helper
+    process (this one compiles only the passes) and the files are the same as without it."""
+    compiled, outputs = {}, {}
+    for ahead in ("1", "0"):
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / f"cache{ahead}"), SHADOWLAB_COMPILE_AHEAD=ahead)
+        out = tmp_path / f"out{ahead}"
+        proc = subprocess.run([sys.executable, "-c", _RECORD_COMPILES, "demo", "-t", "pcf", "--out", str(out)],
+                              env=env, capture_output=True, text=True, timeout=1200)
+        assert proc.returncode == 0, proc.stderr
+        compiled[ahead] = set(json.loads(proc.stdout.splitlines()[-1]))
+        outputs[ahead] = {name: np.load(out / name) for name in ("visibility.npy",)}
+        outputs[ahead].update(np.load(out / "gbuffer.npz"))
+    technique = "shadowlab.core.techniques.comparison"
+    assert technique in compiled["0"] and "shadowlab.core.raster" in compiled["0"]
+    assert technique not in compiled["1"] and "shadowlab.core.raster" in compiled["1"]
+    assert outputs["1"].keys() == outputs["0"].keys()
+    for name in outputs["0"]:
+        np.testing.assert_array_equal(outputs["1"][name], outputs["0"][name])
+
+
 # ---------------------------------------------------------------------------------------
 # shadowlab.core.files: stored npz by default, --compress, PNG
 

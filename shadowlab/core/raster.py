@@ -361,6 +361,13 @@ def rasterize_into(tris: np.ndarray, view: np.ndarray, proj: np.ndarray, target:
     gx = GUARD_BAND_PX / (0.5 * width)
     gy = GUARD_BAND_PX / (0.5 * height)
     n_tris = tris.shape[0]
+    if n_tris == 0:
+        # Nothing to draw: the kernel's clear values, without running (or compiling) it.
+        target.depth.fill(1.0)
+        target.second_depth.fill(1.0)
+        target.linear_depth.fill(np.inf)
+        target.triangle_id.fill(-1)
+        return
     counts = np.zeros(n_tris, dtype=np.int64)
     n_chunks = setup_chunks(n_tris)
     run_items(setup_kernel, n_chunks, tris, m, width, height, gx, gy, counts, counts, sub_triangles(0), True)

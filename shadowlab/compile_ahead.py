@@ -1,0 +1,76 @@
+"""On a cold Numba cache, compile a render's technique kernels in a second process.
+
+Numba compiles one function at a time, on one core, holding a global lock. A first render
+on a fresh install (or a new ``NUMBA_CACHE_DIR``) spends most of its time compiling, the
+light and camera passes' kernels first, then the technique's. :func:`start` hands the
+technique to a helper process (:func:`run_helper`, a new ``python``) that runs it on the
+same light and a tiny camera over an *empty* scene: nothing is drawn, so that process
+compiles no rasterizer, only the technique's kernels (and the buffer checks), which it
+writes to the cache. Meanwhile this process compiles and runs the passes; :func:`finish`
+then waits for the helper, and the technique loads from the cache. Both cores compile.
+
+The helper computes nothing this process uses: if it fails or compiles other signatures,
+this process compiles what it needs itself, as it would have anyway. Results do not depend
+on it. It starts only when the rasterizer's kernel is not cached yet (a cold cache), not for
+cascaded lights (their kernels run per cascade), and never when SHADOWLAB_COMPILE_AHEAD=0.
+"""
+from __future__ import annotations
+
+import dataclasses
+import os
+import pickle
+import subprocess
+import sys
+import warnings
+
+from .core import raster
+from .core.buffers import render_gbuffer, render_shadow_map
+from .core.scene import Scene
+from .core.shading import shade
+from .core.techniques import visibility
+
+HELPER = "import sys; from shadowlab.compile_ahead import run_helper; run_helper(sys.stdin.buffer)"
+# The helper's camera: tiny (its pixels are all background), the kernels' types are the same.
+CAMERA_SIDE = (8, 6)
+
+
+def cold_cache() -> bool:
+    """True when the rasterizer's kernel has no entry in Numba's on-disk cache yet."""
+    cache_file = getattr(getattr(raster._raster_kernel, "_cache", None), "_cache_file", None)
+    index = getattr(cache_file, "_index_path", None)
+    return index is not None and not os.path.exists(index)
+
+
+def start(scene: Scene, technique, params: dict, faces: str = "both"):
+    """Start the helper for ``technique`` (a name or an EngineFilter) with ``params`` on
+    ``scene``'s light, if the cache is cold; returns its Popen, or None."""
+    if os.environ.get("SHADOWLAB_COMPILE_AHEAD", "1") == "0" or scene.light.cascades is not None or \
+            not cold_cache():
+        return None
+    camera = dataclasses.replace(scene.camera, width=CAMERA_SIDE[0], height=CAMERA_SIDE[1])
+    try:
+        payload = pickle.dumps((Scene(camera=camera, light=scene.light, meshes=[]), technique, params, faces))
+        proc = subprocess.Popen([sys.executable, "-c", HELPER], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.DEVNULL)
+        proc.stdin.write(payload)
+        proc.stdin.close()
+    except (OSError, pickle.PicklingError, TypeError, AttributeError):
+        return None  # no helper: this process compiles everything itself
+    return proc
+
+
+def finish(proc) -> None:
+    """Wait for the helper :func:`start` returned (None: nothing to wait for)."""
+    if proc is not None:
+        proc.wait()
+
+
+def run_helper(stream) -> None:
+    """The helper: the technique (and shading) on the empty scene read from ``stream``."""
+    scene, technique, params, faces = pickle.load(stream)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        gb = render_gbuffer(scene)
+        vis = visibility(gb, render_shadow_map(scene, faces=faces), technique, **params)
+        shade(scene, gb, vis)
+
