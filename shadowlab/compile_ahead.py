@@ -5,9 +5,10 @@ on a fresh install (or a new ``NUMBA_CACHE_DIR``) spends most of its time compil
 light and camera passes' kernels first, then the technique's. :func:`start` hands the
 technique to a helper process (:func:`run_helper`, a new ``python``) that runs it on the
 same light and a tiny camera over an *empty* scene: nothing is drawn, so that process
-compiles no rasterizer, only the technique's kernels (and the buffer checks), which it
-writes to the cache. Meanwhile this process compiles and runs the passes; :func:`finish`
-then waits for the helper, and the technique loads from the cache. Both cores compile.
+compiles no rasterizer, only the camera pass's interpolation (on one triangle covering no
+pixel), the technique's kernels and the buffer checks, which it writes to the cache.
+Meanwhile this process compiles and runs the light pass; :func:`finish` then waits for the
+helper, and the rest loads from the cache. Both cores compile.
 
 The helper computes nothing this process uses: if it fails or compiles other signatures,
 this process compiles what it needs itself, as it would have anyway. Results do not depend
@@ -23,8 +24,10 @@ import subprocess
 import sys
 import warnings
 
+import numpy as np
+
 from .core import raster
-from .core.buffers import render_gbuffer, render_shadow_map
+from .core.buffers import _interpolate, render_gbuffer, render_shadow_map
 from .core.scene import Scene
 from .core.shading import shade
 from .core.techniques import visibility
@@ -65,11 +68,24 @@ def finish(proc) -> None:
         proc.wait()
 
 
+def _compile_interpolation(scene: Scene) -> None:
+    """The camera pass's interpolation kernel, as render_gbuffer calls it, on one triangle that
+    covers no pixel (every id -1): the first kernel the main process needs after the rasterizer."""
+    cam = scene.camera
+    one = np.array([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]])
+    normals = np.tile(np.array([0.0, 0.0, 1.0]), (1, 3, 1))
+    no_ids = np.full((cam.height, cam.width), -1, dtype=np.int32)
+    _interpolate(no_ids, one, normals, cam.view_from_world, cam.clip_from_view,
+                 (np.zeros(1, dtype=np.int32), np.zeros((1, 3), dtype=np.float32)))
+
+
 def run_helper(stream) -> None:
-    """The helper: the technique (and shading) on the empty scene read from ``stream``."""
+    """The helper: the camera pass's interpolation, then the technique (and shading) on the
+    empty scene read from ``stream``."""
     scene, technique, params, faces = pickle.load(stream)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
+        _compile_interpolation(scene)
         gb = render_gbuffer(scene)
         vis = visibility(gb, render_shadow_map(scene, faces=faces), technique, **params)
         shade(scene, gb, vis)
