@@ -3,7 +3,8 @@
 A :class:`Mesh` is already in world space, with degenerate triangles removed (counted) and
 welded vertex normals for smooth shading; it is checked when constructed (shapes, finite
 coordinates within MAX_COORDINATE, face indices in range), so a Scene built of Meshes never
-indexes out of bounds. trimesh builds the primitives and reads files.
+indexes out of bounds. shadowlab.core.meshops builds the primitives, welds and finds the
+normals (trimesh's algorithms, without importing trimesh); trimesh reads mesh files.
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import numpy as np
 from ..vocab.constants import MAX_COORDINATE, MAX_SUBDIVISIONS
 from ..vocab.errors import MeshError, escape, show
 from .document import Where, file_problem, is_real, number, vector
+from .meshops import box, icosphere, welded_normals
 
 PRIMITIVES = ("plane", "box", "icosphere")
 # Triangles of each primitive (an icosphere of subdivision n has 20 * 4**n).
@@ -102,8 +104,6 @@ def _subdivisions(obj, where) -> int:
 
 def make_primitive(kind, obj, where):
     """Vertices and faces of a primitive, centred at the origin (see docs/scene-format.md)."""
-    import trimesh
-
     if kind == "plane":
         size = obj.get("size", 1.0)
         if isinstance(size, list):
@@ -121,11 +121,9 @@ def make_primitive(kind, obj, where):
         extents = vector(obj, "extents", where, default=[1.0, 1.0, 1.0])
         if np.any(extents <= 0):
             (where / "extents").fail(f"must all be > 0, got {extents.tolist()}")
-        mesh = trimesh.creation.box(extents=extents)
-    else:
-        radius = number(obj, "radius", where, default=1.0, lo=0, lo_open=True, hi=MAX_COORDINATE)
-        mesh = trimesh.creation.icosphere(subdivisions=_subdivisions(obj, where), radius=radius)
-    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+        return box(extents)
+    radius = number(obj, "radius", where, default=1.0, lo=0, lo_open=True, hi=MAX_COORDINATE)
+    return icosphere(_subdivisions(obj, where), radius)
 
 
 def _stl_problem(path: Path) -> str | None:
@@ -150,7 +148,7 @@ def _stl_problem(path: Path) -> str | None:
 
 def load_mesh_file(path: Path, where):
     """Vertices and faces of any file trimesh reads; MeshError on anything unusable."""
-    import trimesh
+    import trimesh  # only for mesh files: its import takes ~1 s (shadowlab.core.meshops)
 
     problem = file_problem(path)
     if problem:
@@ -185,8 +183,6 @@ def _integer_faces(faces, where) -> np.ndarray:
 
 def build_mesh(vertices, faces, world_from_object, albedo, smooth, name, where=None) -> Mesh:
     """Validate, transform to world space and drop degenerate triangles of one mesh."""
-    import trimesh
-
     if where is None:
         where = Where(None, (f"mesh {show(name)}",))
     vertices = np.asarray(vertices)
@@ -232,17 +228,6 @@ def build_mesh(vertices, faces, world_from_object, albedo, smooth, name, where=N
         where.fail(f"smooth must be true or false, got {show(smooth)}", MeshError)
     albedo = np.asarray(albedo, dtype=np.float32) if all(is_real(a) for a in np.ravel(albedo)) else albedo
     # Vertex normals and the watertight test need welded vertices (seams in OBJ files).
-    welded = trimesh.Trimesh(world, kept, process=True)
-    normals = np.asarray(welded.vertex_normals, dtype=np.float64)
-    # Map each original vertex to its welded normal through the nearest welded vertex.
-    vertex_normals = normals[_weld_map(world, np.asarray(welded.vertices))]
+    vertex_normals, watertight = welded_normals(world, kept)
     return Mesh(vertices=world, faces=kept, normals=vertex_normals, albedo=albedo, smooth=bool(smooth), name=name,
-                watertight=bool(welded.is_watertight), degenerate_skipped=int(degenerate.sum()))
-
-
-def _weld_map(original, welded):
-    """Index of the welded vertex equal (to trimesh's merge tolerance) to each original vertex."""
-    from scipy.spatial import cKDTree
-
-    _, index = cKDTree(welded).query(original)
-    return index
+                watertight=watertight, degenerate_skipped=int(degenerate.sum()))
