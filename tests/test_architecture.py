@@ -133,6 +133,17 @@ class _ImportCollector(ast.NodeVisitor):
             sub = f"{base}.{alias.name}"
             self._add(node, sub if alias.name != "*" and sub in MODULES else base)
 
+    def visit_Assign(self, node):
+        # A module-level LAZY_IMPORTS = {name: "shadowlab.x", ...} lists modules the module
+        # imports on first use (shadowlab/__init__.py, shadowlab/cli/__init__.py): checked
+        # as its module-level imports.
+        if self.depth == 0 and any(isinstance(t, ast.Name) and t.id == "LAZY_IMPORTS" for t in node.targets):
+            values = node.value.values if isinstance(node.value, ast.Dict) else []
+            for value in values:
+                if isinstance(value, ast.Constant) and isinstance(value.value, str):
+                    self._add(value, value.value, f"LAZY_IMPORTS[...] = {value.value!r}  [lazy]")
+        self.generic_visit(node)
+
     def visit_Call(self, node):
         # importlib.import_module("shadowlab.x") / __import__("shadowlab.x"): imports too.
         func = node.func
@@ -261,6 +272,11 @@ def test_relative_import_resolution_and_sccs():
                                  True, [""] * 10)
     collector.visit(ast.parse("from ..lightspace import x\nfrom ...vocab.params import y\n"))
     assert [imp.target for imp in collector.imports] == ["shadowlab.core.lightspace", "shadowlab.vocab.params"]
+    # LAZY_IMPORTS values are module-level edges.
+    collector = _ImportCollector("shadowlab.cli", PACKAGE_DIR / "cli" / "__init__.py", True, [""] * 10)
+    collector.visit(ast.parse("LAZY_IMPORTS = {'x': 'shadowlab.measure.report', 'y': 'numpy'}\n"
+                              "def f():\n    LAZY_IMPORTS = {'z': 'shadowlab.core.scene'}\n"))
+    assert [(imp.target, imp.nested) for imp in collector.imports] == [("shadowlab.measure.report", False)]
     graph = {"a": {"b"}, "b": {"c"}, "c": {"a", "d"}, "d": set(), "e": {"e"}}
     components = strongly_connected_components(graph)
     assert sorted(map(tuple, components)) == [("a", "b", "c"), ("d",), ("e",)]

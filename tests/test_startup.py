@@ -172,6 +172,41 @@ def test_render_writes_stored_npz_and_compress_deflates_the_same_arrays(tmp_path
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
 
 
+def _subcommands(parser) -> dict:
+    (action,) = [a for a in parser._actions if a.dest == "command"]
+    return action.choices
+
+
+def test_each_command_is_registered_by_the_module_the_cli_imports_for_it():
+    assert set(_subcommands(cli.build_parser())) == set(cli.COMMANDS)
+    for command, module in cli.COMMANDS.items():
+        assert command in _subcommands(cli.build_parser(command))
+        assert set(_subcommands(cli.build_parser(command))) == {c for c, m in cli.COMMANDS.items() if m == module}
+    assert cli.command_of(["--debug", "demo", "--out", "x"]) == "demo"
+    assert cli.command_of(["--version"]) is None and cli.command_of([]) is None
+
+
+def test_the_demo_command_imports_only_what_a_render_needs():
+    code = ("import sys; from shadowlab import cli; cli.build_parser(cli.command_of(['demo'])); "
+            "print(sorted(m for m in sys.modules if m.startswith(('shadowlab.measure.reference', "
+            "'shadowlab.measure.oracle', 'shadowlab.checking', 'shadowlab.sweep', 'shadowlab.peers', "
+            "'shadowlab.cli.measure', 'shadowlab.measure.report'))))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+
+
+def test_the_package_s_lazy_names_are_the_functions():
+    import shadowlab as sl
+    from shadowlab.checking import check
+    from shadowlab.measure.reference import reference_visibility
+    from shadowlab.sweep.execute import sweep
+    from shadowlab.sweep.tune import tune
+
+    assert (sl.sweep, sl.tune, sl.check, sl.reference_visibility) == (sweep, tune, check, reference_visibility)
+    assert set(sl.LAZY_IMPORTS) <= set(sl.__all__) and set(sl.LAZY_IMPORTS) <= set(dir(sl))
+
+
 def test_demo_accepts_compress(tmp_path):
     from shadowlab.cli import build_parser
 

@@ -2,7 +2,9 @@
 
 Each subcommand module in :data:`COMMAND_MODULES` has a ``register(subparsers)`` that adds
 its subcommands, each with a ``func(args) -> exit status``; the flags several commands share
-and the ``--set`` parser are in :mod:`shadowlab.cli.common`.
+and the ``--set`` parser are in :mod:`shadowlab.cli.common`. A command imports only its own
+module (:data:`COMMANDS`): ``shadowlab demo`` does not load the reference, the oracle, the
+peers or the sweep machinery; ``shadowlab --help`` and an unknown command load them all.
 
 Every error the user can cause is one line on stderr and exit status 2
 (``shadowlab: error: ...``, argparse's usage errors included); a ``--debug`` flag shows the
@@ -18,6 +20,7 @@ compiled and that it happens once (shadowlab.warmup.compile_notice).
 from __future__ import annotations
 
 import argparse
+import importlib
 import signal
 import sys
 import warnings
@@ -28,28 +31,48 @@ from ..vocab.params import ShadowlabWarning
 from ..core.guards import check_stop, signals_as_exceptions
 from ..warmup import compile_notice
 from .common import Parser, one_line
-from . import bench, measure, oracle, render, stability, sweep
 
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
-#: The subcommand modules, in the order of ``shadowlab --help``: render, demo, warmup;
-#: reference, compare; stability; bench; export, check; sweep, tune.
-COMMAND_MODULES = (render, measure, stability, bench, oracle, sweep)
+#: The subcommand modules, imported when a command needs them (tests/test_architecture.py
+#: checks these imports as module-level ones), in the order of ``shadowlab --help``.
+LAZY_IMPORTS = {"render": "shadowlab.cli.render", "measure": "shadowlab.cli.measure",
+                "stability": "shadowlab.cli.stability", "bench": "shadowlab.cli.bench",
+                "oracle": "shadowlab.cli.oracle", "sweep": "shadowlab.cli.sweep"}
+COMMAND_MODULES = tuple(LAZY_IMPORTS)
+#: Each subcommand's module (its ``register`` adds it).
+COMMANDS = {"render": "render", "demo": "render", "warmup": "render", "reference": "measure", "compare": "measure",
+            "stability": "stability", "bench": "bench", "export": "oracle", "check": "oracle", "sweep": "sweep",
+            "tune": "sweep"}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def command_module(name: str):
+    """The subcommand module ``name`` of COMMAND_MODULES, imported."""
+    return importlib.import_module(LAZY_IMPORTS[name])
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The ``shadowlab`` parser: every subcommand, or only those of ``command``'s module
+    when ``command`` is one of COMMANDS (the rest of argv is then parsed the same way)."""
     parser = Parser(prog="shadowlab", description="Study real-time shadow mapping on a CPU "
                     "rasterizer, against ray-traced ground truth.")
     parser.add_argument("--debug", action="store_true", help="show full tracebacks")
     parser.add_argument("--version", action="version", version=f"shadowlab {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for module in COMMAND_MODULES:
-        module.register(sub)
+    for name in (COMMANDS[command],) if command in COMMANDS else COMMAND_MODULES:
+        command_module(name).register(sub)
     return parser
 
 
+def command_of(argv) -> str | None:
+    """The subcommand named in ``argv``: its first word that is not an option (the options
+    before a command, --debug, --version and --help, take no value)."""
+    return next((a for a in argv if not a.startswith("-")), None)
+
+
 def main(argv=None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(command_of(argv))
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()
