@@ -33,6 +33,9 @@ PICTURE_FILES = ("shadow_map.png", "gbuffer_depth.png", "gbuffer_normal.png", "g
 CASCADE_FILES, CASCADE_PICTURE_FILES = ("cascade_index.npy",), ("cascades.png",)
 #: The perspective-aliasing picture (shadowlab.measure.aliasing), one of the pictures.
 PICTURE_FILES += ("aliasing.png",)
+#: Threads that encode, write, fsync and hash the files while the next picture is computed
+#: (shadowlab.core.files.OutputSet): two, so one encodes while the other waits on the disk.
+WRITERS = 2
 
 
 def render(scene: Scene, technique: str = "hard", overrides: dict | None = None):
@@ -93,7 +96,7 @@ def write_render(out_dir, scene: Scene, sm, gb, vis, image, info, pictures: bool
     if cascaded:
         names += CASCADE_FILES + (CASCADE_PICTURE_FILES if pictures else ())
         cascade_index = select_cascades(gb, sm).index
-    with OutputSet(out_dir, "render", names=names) as put:
+    with OutputSet(out_dir, "render", names=names, writers=WRITERS) as put:
         put.save_npy("visibility.npy", vis.astype(np.float32))
         put.save_npz("gbuffer.npz", compress=compress, position=gb.position, normal=gb.normal, geometric_normal=gb.geometric_normal,
                      albedo=gb.albedo, depth=gb.depth, linear_depth=gb.linear_depth, mask=gb.mask,

@@ -18,6 +18,7 @@ from numba import njit
 
 from shadowlab import cli
 from shadowlab.core import files
+from shadowlab.vocab.errors import OutputError
 from shadowlab.core.shading import SRGB_CELLS, srgb8_formula, srgb8_steps, to_srgb8
 from shadowlab.demo import demo_scene_dict
 from shadowlab.warmup import compile_notice, kernel_group, no_compile_notice, notice_line, warmup, warmup_steps
@@ -294,3 +295,52 @@ def test_after_warmup_the_demo_compiles_nothing(technique):
     with compile_notice(io.StringIO()) as notice:
         render(demo_scene(width=64, height=36, resolution=128), technique)
     assert notice.compiled == []
+
+
+# ---------------------------------------------------------------------------------------
+# shadowlab.core.files: background writers
+
+
+def _write_a_set(out, writers):
+    rng = np.random.default_rng(7)
+    with files.OutputSet(out, "render", writers=writers) as s:
+        s.save_npy("a.npy", rng.random((30, 20)))
+        s.save_npz("b.npz", x=rng.random((50, 40)).astype(np.float32), y=np.arange(12))
+        s.save_png("c.png", rng.integers(0, 256, (33, 17, 3), dtype=np.uint8))
+        s.save_json("d.json", {"k": [1, 2.5]})
+        s.path("e.txt").write_text("written by another writer")
+    return json.loads((out / files.manifest_name("render")).read_text())
+
+
+def test_background_writers_write_the_same_files_and_manifest(tmp_path):
+    direct, background = _write_a_set(tmp_path / "a", 0), _write_a_set(tmp_path / "b", 2)
+    assert [f["name"] for f in direct["files"]] == ["a.npy", "b.npz", "c.png", "d.json", "e.txt"]
+    assert direct["files"] == background["files"]
+    for f in background["files"]:
+        assert (tmp_path / "a" / f["name"]).read_bytes() == (tmp_path / "b" / f["name"]).read_bytes()
+    assert files.verify_set(tmp_path / "b") == []
+
+
+def _cannot_encode(data):
+    raise ValueError("cannot encode")
+
+
+def test_a_failed_background_write_is_the_set_s_error_and_writes_nothing(tmp_path, monkeypatch):
+    out = tmp_path / "o"
+    real = files._write_file
+
+    def disk_full(path, data):
+        if path.name == "b.npz":
+            raise OSError(28, "No space left on device", str(path))
+        real(path, data)
+
+    with pytest.raises(ValueError, match="cannot encode"):
+        with files.OutputSet(out, "render", writers=2) as s:
+            s.save_npy("a.npy", np.zeros(3))
+            s.write_bytes("bad.png", np.zeros(3), encode=_cannot_encode)
+            s.save_json("d.json", {})
+    assert not out.exists()  # the set created it, and removed it
+    monkeypatch.setattr(files, "_write_file", disk_full)
+    with pytest.raises(OutputError, match=f"cannot write {out / 'b.npz'}: No space left on device"):
+        _write_a_set(out, 2)
+    assert not out.exists()  # the set created it, and removed it

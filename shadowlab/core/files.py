@@ -38,6 +38,7 @@ import shutil
 import stat
 import tempfile
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -358,9 +359,15 @@ class OutputSet:
     kind's set had (that manifest then lists it under ``replaced``). ``names`` (optional):
     the files the set will have, checked for a folder in the way before anything is written.
     Every OSError becomes an OutputError naming the file and the reason.
+
+    ``writers`` > 0: the ``save_*`` / ``write_bytes`` calls return at once and that many
+    threads encode (PNG, npz), write, fsync and hash the files, while the caller computes the
+    next one (zlib, hashlib and the file system release the GIL); the first error is raised
+    by the next call or by the commit, which waits for every file. The arrays given must not
+    change until then. Files are the same bytes as written directly.
     """
 
-    def __init__(self, out_dir, kind: str, names=()):
+    def __init__(self, out_dir, kind: str, names=(), writers: int = 0):
         if not _KIND.fullmatch(kind):
             raise ValueError(f"set kind must match {_KIND.pattern}, got {kind!r}")
         self.out = check_out_path(out_dir, names)
@@ -371,6 +378,9 @@ class OutputSet:
         self.staging = None
         self._fd = None
         self._created = []
+        self._pool = ThreadPoolExecutor(writers, thread_name_prefix="shadowlab-write") if writers > 0 else None
+        self._pending = []   # futures of the background writes
+        self._digests = {}   # name -> (bytes, sha256) of the files written through write_bytes
 
     # -- lifetime
     def __enter__(self) -> "OutputSet":
@@ -408,6 +418,7 @@ class OutputSet:
 
     def abort(self) -> None:
         """Remove the staging folder (and the folders this set created, if empty)."""
+        self._drain(cancel=True)
         with signals_held():
             if self.staging is not None:
                 shutil.rmtree(self.staging, ignore_errors=True)
@@ -421,6 +432,9 @@ class OutputSet:
             self._created = []
 
     def _close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
@@ -434,25 +448,57 @@ class OutputSet:
             raise ValueError(f"an output set's file is a plain, visible file name, got {name!r}")
         if name not in self.names:
             self.names.append(name)
+        self._digests.pop(name, None)  # (re)written from now on
         return self.staging / name
 
-    def write_bytes(self, name: str, data) -> None:
-        """Write the set's file ``name``: ``data`` bytes, or a function writing into a binary file."""
+    def write_bytes(self, name: str, data, encode=None) -> None:
+        """Write the set's file ``name``: ``data`` bytes, or a function writing into a binary
+        file; with ``encode``, the bytes or function are ``encode(data)`` (in a writer thread
+        when the set has writers)."""
         path = self.path(name)
+        if self._pool is None:
+            self._write(name, path, data if encode is None else encode(data))
+            return
+        self._raise_failed()
+        self._pending.append(self._pool.submit(lambda: self._write(name, path, data if encode is None else
+                                                                   encode(data))))
+
+    def _write(self, name: str, path: Path, data) -> None:
         try:
             _write_file(path, data)
+            # Hashed now, while the file is in the page cache (bytes: without reading it back).
+            self._digests[name] = (path.stat().st_size, hashlib.sha256(data).hexdigest() if not callable(data)
+                                   else _sha256(path))
         except OSError as exc:
             raise _output_error(path, exc) from exc
         _test_delay()
 
+    def _raise_failed(self) -> None:
+        """The error of the first background write that failed, if any."""
+        for future in self._pending:
+            if future.done() and future.exception() is not None:
+                self._drain(cancel=True)
+                raise future.exception()
+
+    def _drain(self, cancel: bool = False) -> None:
+        """Wait for the background writes (``cancel``: those not started are dropped, errors
+        ignored); else raise the first error. Interrupted, the writes stay pending."""
+        if cancel:
+            for future in self._pending:
+                future.cancel()
+        errors = [f.exception() for f in self._pending if not f.cancelled() and f.exception() is not None]
+        self._pending = []
+        if errors and not cancel:
+            raise errors[0]
+
     def save_npy(self, name, array) -> None:
-        self.write_bytes(name, npy_bytes(array))
+        self.write_bytes(name, array, encode=npy_bytes)
 
     def save_npz(self, name, *, compress: bool = False, **arrays) -> None:
         self.write_bytes(name, npz_writer(compress=compress, **arrays))
 
     def save_png(self, name, image_uint8) -> None:
-        self.write_bytes(name, png_bytes(image_uint8))
+        self.write_bytes(name, image_uint8, encode=png_bytes)
 
     def save_json(self, name, obj) -> None:
         self.write_bytes(name, json_bytes(obj))
@@ -463,12 +509,14 @@ class OutputSet:
         if self.staging is None:
             raise OutputError("the output set is not open")
         try:
+            self._drain()
             files = []
             for name in self.names:
                 p = self.staging / name
                 if not p.is_file():
                     raise OutputError(f"cannot write {self.out / name}: it was never written")
-                files.append({"name": name, "bytes": p.stat().st_size, "sha256": _sha256(p)})
+                size, sha256 = self._digests.get(name) or (p.stat().st_size, _sha256(p))
+                files.append({"name": name, "bytes": size, "sha256": sha256})
             doc = {"format": MANIFEST_FORMAT, "version": MANIFEST_VERSION, "command": self.kind,
                    "run_id": self.run_id, "written_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                    "committed_ns": time.time_ns(), "shadowlab_version": __version__, "files": files}

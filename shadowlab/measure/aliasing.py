@@ -55,6 +55,10 @@ COLD, NEUTRAL, WARM = (0.230, 0.299, 0.754), (0.865, 0.865, 0.865), (0.706, 0.01
 NO_RECEIVER_RGB = (0.25, 0.25, 0.25)
 #: Height in pixels of the legend band under the picture; the picture is at least this wide.
 LEGEND_HEIGHT, LEGEND_MIN_WIDTH = 52, 360
+#: Image rows per step of :func:`aliasing_map`: its float64 temporaries (a 4 x 4 matrix per
+#: pixel among them) stay in cache, ~1.8x faster than whole-image arrays at 1280 x 720; every
+#: element is computed by the same expressions, so the result is the same.
+BAND_ROWS = 16
 
 
 # ---------------------------------------------------------------------------------------
@@ -75,13 +79,19 @@ def window_gradients(points: np.ndarray, clip_from_world: np.ndarray, width: int
     """
     p = np.asarray(points, dtype=np.float64)
     m = np.asarray(clip_from_world, dtype=np.float64)
+    g_col, g_row, clip = _gradients_and_clip(p, m, width, height)
+    return g_col, g_row, clip[..., 3]
+
+
+def _gradients_and_clip(p: np.ndarray, m: np.ndarray, width: int, height: int):
+    """:func:`window_gradients` of float64 ``p`` and ``m``, with the (..., 4) clip coordinates."""
     clip = np.einsum("...ij,...j->...i", m[..., :3], p) + m[..., 3]
     w = clip[..., 3]
     safe = np.where(w > 0.0, w, np.nan)[..., None]
     row_w = m[..., 3, :3]
     gx = (m[..., 0, :3] - (clip[..., 0:1] / safe) * row_w) / safe
     gy = (m[..., 1, :3] - (clip[..., 1:2] / safe) * row_w) / safe
-    return 0.5 * width * gx, -0.5 * height * gy, w
+    return 0.5 * width * gx, -0.5 * height * gy, clip
 
 
 def cells_per_area(g_a: np.ndarray, g_b: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -150,19 +160,23 @@ def texel_footprint(gb, sm, cascade_index=None) -> tuple:
     (H, W) bool receivers (module docstring: covered, inside the face's map and depth range,
     geometric normal facing the light).
     """
-    face = pixel_faces(gb, sm, cascade_index)
-    mats = face_matrices(sm)
+    return _texel_footprint(sm, pixel_faces(gb, sm, cascade_index), face_matrices(sm),
+                            np.asarray(gb.position, dtype=np.float64), np.asarray(gb.geometric_normal, dtype=np.float64),
+                            np.asarray(gb.mask, dtype=bool))
+
+
+def _texel_footprint(sm, face, mats, pos, normals, mask) -> tuple:
+    """:func:`texel_footprint` of the pixels whose ``face`` (int64), float64 ``pos`` and
+    ``normals`` and bool ``mask`` are given (any shape (...,)); ``mats``: face_matrices(sm)."""
     res = int(sm.resolution)
-    pos = np.asarray(gb.position, dtype=np.float64)
-    normals = np.asarray(gb.geometric_normal, dtype=np.float64)
-    m = mats[np.maximum(face, 0)]                                   # (H, W, 4, 4)
-    g_u, g_v, w = window_gradients(pos, m, res, res)
-    clip = np.einsum("...ij,...j->...i", m[..., :3], pos) + m[..., 3]
+    m = mats[np.maximum(face, 0)]                                   # (..., 4, 4)
+    g_u, g_v, clip = _gradients_and_clip(pos, m, res, res)
+    w = clip[..., 3]
     safe = np.where(w > 0.0, w, 1.0)
     u = (clip[..., 0] / safe + 1.0) * 0.5 * res
     v = (1.0 - clip[..., 1] / safe) * 0.5 * res
     depth = 0.5 * clip[..., 2] / safe + 0.5
-    receiver = np.asarray(gb.mask, dtype=bool) & (face >= 0) & (w > 0.0) & (depth >= 0.0) & (depth <= 1.0)
+    receiver = mask & (face >= 0) & (w > 0.0) & (depth >= 0.0) & (depth <= 1.0)
     if LIGHT_TYPE_CODES[sm.light_type] != POINT:
         receiver &= (u >= 0.0) & (u < res) & (v >= 0.0) & (v < res)
     receiver &= np.sum(normals * to_light(sm, pos), axis=-1) > 0.0
@@ -184,12 +198,21 @@ def aliasing_map(gb, sm, cascade_index=None) -> np.ndarray:
         (H, W) float64 texel footprint / pixel footprint on the receiver plane (dimensionless;
         > 1 undersampled), NaN where there is no receiver (module docstring).
     """
-    texel, receiver = texel_footprint(gb, sm, cascade_index)
-    height, width = np.asarray(gb.mask).shape
-    pixel = pixel_footprint(gb.position, gb.geometric_normal, gb.view_from_world, gb.clip_from_view, width, height)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ratio = texel / pixel
-    return np.where(receiver & np.isfinite(ratio), ratio, np.nan)
+    face = pixel_faces(gb, sm, cascade_index)
+    mats = face_matrices(sm)
+    mask = np.asarray(gb.mask, dtype=bool)
+    height, width = mask.shape
+    out = np.empty((height, width), dtype=np.float64)
+    for r0 in range(0, height, BAND_ROWS):
+        rows = slice(r0, r0 + BAND_ROWS)
+        position, normals = gb.position[rows], gb.geometric_normal[rows]
+        texel, receiver = _texel_footprint(sm, face[rows], mats, np.asarray(position, dtype=np.float64),
+                                           np.asarray(normals, dtype=np.float64), mask[rows])
+        pixel = pixel_footprint(position, normals, gb.view_from_world, gb.clip_from_view, width, height)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = texel / pixel
+        out[rows] = np.where(receiver & np.isfinite(ratio), ratio, np.nan)
+    return out
 
 
 # ---------------------------------------------------------------------------------------
