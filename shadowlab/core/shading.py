@@ -173,15 +173,31 @@ def _srgb8_lookup(linear) -> np.ndarray:
 def depth_to_gray8(depth: np.ndarray, empty=1.0) -> np.ndarray:
     """A viewable picture of a depth buffer: drawn depths stretched to [0, 220], empty = white.
 
-    Whole-array arithmetic, then the empty pixels set: the same codes as stretching only the
-    drawn depths, without gathering them (three copies of a 2048^2 map).
+    Band by band of SHADE_BAND_ROWS rows (float64 scratch in cache, no full-size temporaries of
+    a 2048^2 map): the drawn depths' range first, then each band's codes, the same codes as
+    stretching only the drawn depths.
     """
-    d = np.asarray(depth, dtype=np.float64)
-    drawn = np.isfinite(d) & (d != empty)
-    if not drawn.any():
-        return np.full(d.shape, 255, dtype=np.uint8)
-    lo, hi = np.min(d, where=drawn, initial=np.inf), np.max(d, where=drawn, initial=-np.inf)
-    with np.errstate(invalid="ignore", over="ignore"):
-        scaled = np.round(220.0 * (d - lo) / (hi - lo if hi > lo else 1.0))
-    scaled[~drawn] = 255.0
-    return scaled.astype(np.uint8)
+    d = np.asarray(depth)
+    bands = [d[r0:r0 + SHADE_BAND_ROWS] for r0 in range(0, len(d), SHADE_BAND_ROWS)] if d.ndim >= 2 else [d]
+    lo, hi, drawn = np.inf, -np.inf, []
+    for band in bands:
+        band = np.asarray(band, dtype=np.float64)
+        mask = np.isfinite(band) & (band != empty)
+        drawn.append(mask)
+        lo = min(lo, np.min(band, where=mask, initial=np.inf))
+        hi = max(hi, np.max(band, where=mask, initial=-np.inf))
+    out = np.full(d.shape, 255, dtype=np.uint8)
+    if not any(mask.any() for mask in drawn):
+        return out
+    span = hi - lo if hi > lo else 1.0
+    r0 = 0
+    for band, mask in zip(bands, drawn):
+        with np.errstate(invalid="ignore", over="ignore"):
+            scaled = np.round(220.0 * (np.asarray(band, dtype=np.float64) - lo) / span)
+        scaled[~mask] = 255.0
+        if d.ndim >= 2:
+            out[r0:r0 + len(band)] = scaled.astype(np.uint8)
+            r0 += len(band)
+        else:
+            out[...] = scaled.astype(np.uint8)
+    return out
