@@ -10,6 +10,7 @@ from __future__ import annotations
 import platform
 import time
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 import numpy as np
@@ -96,7 +97,11 @@ def write_render(out_dir, scene: Scene, sm, gb, vis, image, info, pictures: bool
     if cascaded:
         names += CASCADE_FILES + (CASCADE_PICTURE_FILES if pictures else ())
         cascade_index = select_cascades(gb, sm).index
-    with OutputSet(out_dir, "render", names=names, writers=WRITERS) as put:
+    with OutputSet(out_dir, "render", names=names, writers=WRITERS) as put, \
+            ThreadPoolExecutor(1, thread_name_prefix="shadowlab-aliasing") as helper:
+        # The costliest picture (~0.5 s of NumPy at 1280 x 720) is computed beside the others.
+        aliasing = helper.submit(lambda: aliasing_picture(aliasing_map(gb, sm, cascade_index if cascaded else None))) \
+            if pictures else None
         put.save_npy("visibility.npy", vis.astype(np.float32))
         put.save_npz("gbuffer.npz", compress=compress, position=gb.position, normal=gb.normal, geometric_normal=gb.geometric_normal,
                      albedo=gb.albedo, depth=gb.depth, linear_depth=gb.linear_depth, mask=gb.mask,
@@ -125,7 +130,7 @@ def write_render(out_dir, scene: Scene, sm, gb, vis, image, info, pictures: bool
                          to_srgb8(np.where(gb.mask[..., None], (gb.position - lo) / span, 0.0)))
             put.save_png("gbuffer_mask.png", (gb.mask * 255).astype(np.uint8))
             put.save_png("visibility.png", to_srgb8(vis))
-            put.save_png("aliasing.png", aliasing_picture(aliasing_map(gb, sm, cascade_index if cascaded else None)))
+            put.save_png("aliasing.png", aliasing.result())
         put.save_json("meta.json", meta_for(scene, info))
     return put.paths
 
