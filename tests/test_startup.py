@@ -151,6 +151,15 @@ def test_png_is_written_at_the_fast_level_and_decodes_to_the_same_pixels():
     assert files.PNG_COMPRESS_LEVEL == 1
 
 
+def test_png_bytes_are_imageio_s_bytes():
+    import imageio.v3 as iio
+
+    rng = np.random.default_rng(8)
+    for shape in ((31, 40), (31, 40, 3), (31, 40, 4)):
+        image = rng.integers(0, 256, shape, dtype=np.uint8)
+        assert files.png_bytes(image) == iio.imwrite("<bytes>", image, extension=".png", compress_level=1)
+
+
 def _small_scene(tmp_path):
     path = tmp_path / "scene.json"
     path.write_text(json.dumps(demo_scene_dict(width=48, height=32, resolution=64)))

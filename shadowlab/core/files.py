@@ -162,10 +162,21 @@ PNG_COMPRESS_LEVEL = 1
 
 
 def png_bytes(image_uint8) -> bytes:
-    """A PNG file of an (H, W) or (H, W, 3|4) uint8 image (zlib level PNG_COMPRESS_LEVEL)."""
-    import imageio.v3 as iio  # only when a picture is written
+    """A PNG file of an (H, W) or (H, W, 3|4) uint8 image (zlib level PNG_COMPRESS_LEVEL).
 
-    return iio.imwrite("<bytes>", np.asarray(image_uint8), extension=".png", compress_level=PNG_COMPRESS_LEVEL)
+    Pillow writes it directly: the same bytes as through imageio (its PNG back end), without
+    imageio's import (~0.05 s: it reads the installed packages' metadata for its plugins);
+    other arrays still go through imageio."""
+    image = np.asarray(image_uint8)
+    if image.dtype == np.uint8 and (image.ndim == 2 or (image.ndim == 3 and image.shape[2] in (3, 4))):
+        from PIL import Image  # only when a picture is written
+
+        buf = io.BytesIO()
+        Image.fromarray(image).save(buf, format="PNG", compress_level=PNG_COMPRESS_LEVEL)
+        return buf.getvalue()
+    import imageio.v3 as iio
+
+    return iio.imwrite("<bytes>", image, extension=".png", compress_level=PNG_COMPRESS_LEVEL)
 
 
 def json_bytes(obj) -> bytes:
