@@ -18,6 +18,7 @@ from numba import njit
 
 from shadowlab import cli
 from shadowlab.core import files
+from shadowlab.vocab.errors import OutputError
 from shadowlab.core.shading import SRGB_CELLS, srgb8_formula, srgb8_steps, to_srgb8
 from shadowlab.demo import demo_scene_dict
 from shadowlab.warmup import compile_notice, kernel_group, no_compile_notice, notice_line, warmup, warmup_steps
@@ -183,6 +184,15 @@ def test_png_is_written_at_the_fast_level_and_decodes_to_the_same_pixels():
     assert files.PNG_COMPRESS_LEVEL == 1
 
 
+def test_png_bytes_are_imageio_s_bytes():
+    import imageio.v3 as iio
+
+    rng = np.random.default_rng(8)
+    for shape in ((31, 40), (31, 40, 3), (31, 40, 4)):
+        image = rng.integers(0, 256, shape, dtype=np.uint8)
+        assert files.png_bytes(image) == iio.imwrite("<bytes>", image, extension=".png", compress_level=1)
+
+
 def _small_scene(tmp_path):
     path = tmp_path / "scene.json"
     path.write_text(json.dumps(demo_scene_dict(width=48, height=32, resolution=64)))
@@ -203,6 +213,41 @@ def test_render_writes_stored_npz_and_compress_deflates_the_same_arrays(tmp_path
                 np.testing.assert_array_equal(za[k], zb[k])
     for name in ("image.png", "visibility.npy"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
+
+
+def _subcommands(parser) -> dict:
+    (action,) = [a for a in parser._actions if a.dest == "command"]
+    return action.choices
+
+
+def test_each_command_is_registered_by_the_module_the_cli_imports_for_it():
+    assert set(_subcommands(cli.build_parser())) == set(cli.COMMANDS)
+    for command, module in cli.COMMANDS.items():
+        assert command in _subcommands(cli.build_parser(command))
+        assert set(_subcommands(cli.build_parser(command))) == {c for c, m in cli.COMMANDS.items() if m == module}
+    assert cli.command_of(["--debug", "demo", "--out", "x"]) == "demo"
+    assert cli.command_of(["--version"]) is None and cli.command_of([]) is None
+
+
+def test_the_demo_command_imports_only_what_a_render_needs():
+    code = ("import sys; from shadowlab import cli; cli.build_parser(cli.command_of(['demo'])); "
+            "print(sorted(m for m in sys.modules if m.startswith(('shadowlab.measure.reference', "
+            "'shadowlab.measure.oracle', 'shadowlab.checking', 'shadowlab.sweep', 'shadowlab.peers', "
+            "'shadowlab.cli.measure', 'shadowlab.measure.report'))))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"
+
+
+def test_the_package_s_lazy_names_are_the_functions():
+    import shadowlab as sl
+    from shadowlab.checking import check
+    from shadowlab.measure.reference import reference_visibility
+    from shadowlab.sweep.execute import sweep
+    from shadowlab.sweep.tune import tune
+
+    assert (sl.sweep, sl.tune, sl.check, sl.reference_visibility) == (sweep, tune, check, reference_visibility)
+    assert set(sl.LAZY_IMPORTS) <= set(sl.__all__) and set(sl.LAZY_IMPORTS) <= set(dir(sl))
 
 
 def test_demo_accepts_compress(tmp_path):
@@ -292,3 +337,52 @@ def test_after_warmup_the_demo_compiles_nothing(technique):
     with compile_notice(io.StringIO()) as notice:
         render(demo_scene(width=64, height=36, resolution=128), technique)
     assert notice.compiled == []
+
+
+# ---------------------------------------------------------------------------------------
+# shadowlab.core.files: background writers
+
+
+def _write_a_set(out, writers):
+    rng = np.random.default_rng(7)
+    with files.OutputSet(out, "render", writers=writers) as s:
+        s.save_npy("a.npy", rng.random((30, 20)))
+        s.save_npz("b.npz", x=rng.random((50, 40)).astype(np.float32), y=np.arange(12))
+        s.save_png("c.png", rng.integers(0, 256, (33, 17, 3), dtype=np.uint8))
+        s.save_json("d.json", {"k": [1, 2.5]})
+        s.path("e.txt").write_text("written by another writer")
+    return json.loads((out / files.manifest_name("render")).read_text())
+
+
+def test_background_writers_write_the_same_files_and_manifest(tmp_path):
+    direct, background = _write_a_set(tmp_path / "a", 0), _write_a_set(tmp_path / "b", 2)
+    assert [f["name"] for f in direct["files"]] == ["a.npy", "b.npz", "c.png", "d.json", "e.txt"]
+    assert direct["files"] == background["files"]
+    for f in background["files"]:
+        assert (tmp_path / "a" / f["name"]).read_bytes() == (tmp_path / "b" / f["name"]).read_bytes()
+    assert files.verify_set(tmp_path / "b") == []
+
+
+def _cannot_encode(data):
+    raise ValueError("cannot encode")
+
+
+def test_a_failed_background_write_is_the_set_s_error_and_writes_nothing(tmp_path, monkeypatch):
+    out = tmp_path / "o"
+    real = files._write_file
+
+    def disk_full(path, data):
+        if path.name == "b.npz":
+            raise OSError(28, "No space left on device", str(path))
+        real(path, data)
+
+    with pytest.raises(ValueError, match="cannot encode"):
+        with files.OutputSet(out, "render", writers=2) as s:
+            s.save_npy("a.npy", np.zeros(3))
+            s.write_bytes("bad.png", np.zeros(3), encode=_cannot_encode)
+            s.save_json("d.json", {})
+    assert not out.exists()  # the set created it, and removed it
+    monkeypatch.setattr(files, "_write_file", disk_full)
+    with pytest.raises(OutputError, match=f"cannot write {out / 'b.npz'}: No space left on device"):
+        _write_a_set(out, 2)
+    assert not out.exists()  # the set created it, and removed it
