@@ -90,8 +90,11 @@ class _Scratch(NamedTuple):
     oz: np.ndarray
 
 
-#: Pixels per batch of the hard (one ray per pixel) path.
-_HARD_BATCH = 256
+#: Pixels per batch of the hard (one ray per pixel) path of generate_rays, and covered pixels
+#: per run of the hard reference's block kernel (its status scratch stays in L1).
+_HARD_BATCH = _HARD_RUN = 256
+#: Eight covered pixels: a word of a bool mask whose eight bytes are all 1.
+_ALL_COVERED = np.uint64(0x0101010101010101)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -101,8 +104,10 @@ def _finite(p, nv):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _ray(S, k, p, nrm, o, t, directional):
-    """Sample k with target t seen from point p (normal nrm, ray origin o) into scratch S."""
+def _shadow_ray(p, nrm, o, t, directional):
+    """The ray from origin o of surface point p (normal nrm) to target t, or along the unit
+    direction t if ``directional``: (status, float32 unit direction x, y, z, float64 |d|).
+    The one implementation of the ray (every kernel's rays come from here)."""
     if directional:
         lx, ly, lz = t
         dx, dy, dz = t
@@ -111,10 +116,18 @@ def _ray(S, k, p, nrm, o, t, directional):
         dx, dy, dz = t[0] - o[0], t[1] - o[1], t[2] - o[2]
     front = (nrm[0] * lx + nrm[2] * lz) + nrm[1] * ly > 0.0
     length = math.sqrt((dx * dx + dy * dy) + dz * dz)
-    S.status[k] = np.int8(front) * (np.int8(1) + np.int8(length > 0.0))
-    S.dx[k] = np.float32(dx / length)
-    S.dy[k] = np.float32(dy / length)
-    S.dz[k] = np.float32(dz / length)
+    status = np.int8(front) * (np.int8(1) + np.int8(length > 0.0))
+    return status, np.float32(dx / length), np.float32(dy / length), np.float32(dz / length), length
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _ray(S, k, p, nrm, o, t, directional):
+    """Sample k with target t seen from point p (normal nrm, ray origin o) into scratch S."""
+    status, ux, uy, uz, length = _shadow_ray(p, nrm, o, t, directional)
+    S.status[k] = status
+    S.dx[k] = ux
+    S.dy[k] = uy
+    S.dz[k] = uz
     S.tf[k] = np.float32(np.inf) if directional else np.float32(length)
 
 
@@ -238,52 +251,96 @@ def _hard_kernel(L, surf, lo, hi, offset, rays, status, S):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _hard_block_kernel(L, points, normals, mask, lo, hi, offset, o32, d32, tf32, ray_pixel, vis):
-    """The hard reference of the G-buffer pixels lo..hi in one pass: vis = 1 off the mask, 0
-    behind the surface, 1 at the origin; each traced ray packed with its pixel in
-    ``ray_pixel``. Per batch of pixels: the covered ones listed (no branch), their points
-    gathered, their rays computed densely (the loop LLVM vectorises, as _hard_kernel's) and
-    packed by unconditional stores at the next slot (a slot is only kept for a traced ray).
-    Returns the rays written, or -1 - pixel for a non-finite covered point or normal."""
-    B = _HARD_BATCH
-    S = _Scratch(np.empty(B, np.float32), np.empty(B, np.float32), np.empty(B, np.float32), np.empty(B, np.float32),
-                 np.empty(B, np.int8), np.empty(B, np.float32), np.empty(B, np.float32), np.empty(B, np.float32))
-    G = np.empty((6, B))
-    index = np.empty(B, np.int64)
-    tf_bits = S.tf.view(np.uint32)
-    directional = L.kind == DIRECTIONAL
+def _tfar_bits(length):
+    """Embree's inclusive tfar of a ray ending at ``length`` (float64): the bits of
+    nextafter(float32(length), 0), i.e. float32(length)'s bits - 1 unless they are 0."""
+    bits = np.float32(length).view(np.uint32)
+    return bits - np.uint32(bits != 0)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _hard_run(points, normals, a, m, r, centre, directional, offset, o32, d32, tf_bits, ray_pixel, status):
+    """The rays of the m covered pixels a..a+m-1 written at ray slots r..r+m-1 whatever their
+    status (into ``status[:m]``): points, normals and the ray buffers flat ((3 x pixels) and
+    (3 x rays,)), sliced here so that every access has unit stride, no gather and no branch:
+    LLVM vectorises the loop, interleaved loads and stores included. Returns (traced rays,
+    finite): a non-finite point or normal makes the origin, so the sum of its coordinates,
+    non-finite (one test per ray instead of six; the converse, finite inputs overflowing in
+    float64, only sends the caller to its exact test)."""
+    p3, n3 = points[3 * a:3 * (a + m)], normals[3 * a:3 * (a + m)]
+    o3, d3, tf, rp = o32[3 * r:3 * (r + m)], d32[3 * r:3 * (r + m)], tf_bits[r:r + m], ray_pixel[r:r + m]
+    finite = True
+    traced = 0
+    for j in range(m):
+        p = (np.float64(p3[3 * j]), np.float64(p3[3 * j + 1]), np.float64(p3[3 * j + 2]))
+        nv = (np.float64(n3[3 * j]), np.float64(n3[3 * j + 1]), np.float64(n3[3 * j + 2]))
+        o = (p[0] + offset * nv[0], p[1] + offset * nv[1], p[2] + offset * nv[2])
+        finite &= np.isfinite((o[0] + o[1]) + o[2])
+        state, ux, uy, uz, length = _shadow_ray(p, nv, o, centre, directional)
+        status[j] = state
+        traced += np.int64(state == STATUS_TRACED)
+        o3[3 * j], o3[3 * j + 1], o3[3 * j + 2] = np.float32(o[0]), np.float32(o[1]), np.float32(o[2])
+        d3[3 * j], d3[3 * j + 1], d3[3 * j + 2] = ux, uy, uz
+        tf[j] = _tfar_bits(np.inf if directional else length)
+        rp[j] = np.int32(a + j)
+    return traced, finite
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _hard_runs_kernel(points, normals, mask, words, lo, hi, centre, directional, offset, o32, d32, tf_bits, ray_pixel,
+                      vis):
+    """The hard reference of the G-buffer pixels lo..hi in one pass over them: runs of
+    uncovered pixels get vis = 1 (eight at a time where a word of the mask is clear), runs
+    of up to _HARD_RUN covered ones (eight at a time where a word is all covered) go
+    through :func:`_hard_run`, whose rays are already in place when all are traced (the
+    usual case); otherwise the traced ones after the first untraced one are moved down over
+    the others, which get vis (0 behind the surface, 1 at the origin). Returns the rays written, or -1 - pixel for a
+    non-finite covered point or normal. ``words``: the mask's first 8 x len(words) bytes
+    as uint64."""
+    status = np.empty(_HARD_RUN, np.int8)
     r = 0
-    for b in range(lo, hi, B):
-        m = 0
-        for i in range(b, min(b + B, hi)):
-            vis[i] = 1.0
-            index[m] = i
-            m += np.int64(mask[i])
-        for j in range(m):
-            q = index[j]
-            G[0, j], G[1, j], G[2, j] = points[q, 0], points[q, 1], points[q, 2]
-            G[3, j], G[4, j], G[5, j] = normals[q, 0], normals[q, 1], normals[q, 2]
-        finite = True
-        for j in range(m):
-            p, nv = (G[0, j], G[1, j], G[2, j]), (G[3, j], G[4, j], G[5, j])
-            finite &= _finite(p, nv)
-            o = (p[0] + offset * nv[0], p[1] + offset * nv[1], p[2] + offset * nv[2])
-            _ray(S, j, p, nv, o, L.centre, directional)
-            S.ox[j], S.oy[j], S.oz[j] = np.float32(o[0]), np.float32(o[1]), np.float32(o[2])
+    i = lo
+    while i < hi:
+        while i < hi and not mask[i]:
+            if i & 7 == 0 and i + 8 <= hi and words[i >> 3] == 0:
+                for k in range(i, i + 8):
+                    vis[k] = 1.0
+                i += 8
+            else:
+                vis[i] = 1.0
+                i += 1
+        a = i
+        end = min(hi, a + _HARD_RUN)
+        while i < end and mask[i]:
+            i += 8 if i & 7 == 0 and i + 8 <= end and words[i >> 3] == _ALL_COVERED else 1
+        m = i - a
+        if m == 0:
+            break
+        traced, finite = _hard_run(points, normals, a, m, r, centre, directional, offset, o32, d32, tf_bits,
+                                   ray_pixel, status)
         if not finite:
-            for j in range(m):
-                if not _finite((G[0, j], G[1, j], G[2, j]), (G[3, j], G[4, j], G[5, j])):
-                    return -1 - index[j]
-        _round_down_tfar(tf_bits, m)
-        for j in range(m):
-            # r <= the covered pixels before this one < hi - lo <= the buffers' rays.
-            state = S.status[j]
-            o32[r, 0], o32[r, 1], o32[r, 2] = S.ox[j], S.oy[j], S.oz[j]
-            d32[r, 0], d32[r, 1], d32[r, 2] = S.dx[j], S.dy[j], S.dz[j]
-            tf32[r] = S.tf[j]
-            ray_pixel[r] = np.int32(index[j])
-            vis[index[j]] = 0.0 if state == STATUS_BEHIND else 1.0
-            r += np.int64(state == STATUS_TRACED)
+            for q in range(a, i):
+                if not _finite((points[3 * q], points[3 * q + 1], points[3 * q + 2]),
+                               (normals[3 * q], normals[3 * q + 1], normals[3 * q + 2])):
+                    return -1 - q
+        if traced == m:
+            r += m
+            continue
+        j0 = 0
+        while status[j0] == STATUS_TRACED:   # the rays before the first untraced one stay
+            j0 += 1
+        w = r + j0
+        for j in range(j0, m):
+            state = status[j]
+            if state == STATUS_TRACED:
+                k = r + j
+                for c in range(3):
+                    o32[3 * w + c], d32[3 * w + c] = o32[3 * k + c], d32[3 * k + c]
+                tf_bits[w], ray_pixel[w] = tf_bits[k], ray_pixel[k]
+                w += 1
+            else:
+                vis[a + j] = 0.0 if state == STATUS_BEHIND else 1.0
+        r = w
     return r
 
 
@@ -425,8 +482,11 @@ def hard_block_rays(L: LightSampling, points: np.ndarray, normals: np.ndarray, m
                              f"{ray_pixel.shape}) do not hold the {hi - lo} pixels' rays")
     if L.soft:
         raise ParameterError("hard_block_rays traces the hard reference (one sample per pixel)")
-    r = int(_hard_block_kernel(L, points, normals, mask, lo, hi, float(offset), rays.origins, rays.directions,
-                               rays.tfar, ray_pixel, vis))
+    flat = mask if mask.flags.c_contiguous else np.ascontiguousarray(mask)
+    words = flat[:size - size % 8].view(np.uint64)
+    r = int(_hard_runs_kernel(points.reshape(-1), normals.reshape(-1), flat, words, lo, hi, L.centre,
+                              L.kind == DIRECTIONAL, float(offset), rays.origins.reshape(-1),
+                              rays.directions.reshape(-1), rays.tfar.view(np.uint32), ray_pixel, vis))
     if r < 0:
         raise ParameterError(f"surface point of pixel {-1 - r} or its normal is not finite "
                              "(G-buffer position / geometric_normal)")
