@@ -20,6 +20,7 @@ The surface points samples are seen from are a :class:`Surface` record.
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -259,12 +260,19 @@ def make_sampling(lp: dict, n: int, soft: bool, seed: int) -> LightSampling:
         centre, extent = np.asarray(lp["position"], dtype=np.float64), 0.5 * float(lp["size"])
 
     def vec(v):
-        return tuple(float(x) for x in np.asarray(v, dtype=np.float64))
+        return tuple(np.asarray(v, dtype=np.float64).tolist())
 
     pow2 = rows & (rows - 1) == 0 and cols & (cols - 1) == 0
     return LightSampling(kind, vec(centre), vec(lp.get("right", zero)), vec(lp.get("up", zero)), vec(forward), extent,
-                         bool(soft), int(n), rows, cols, np.uint64(_seed_hash(np.uint64(int(seed) % (1 << 64)))),
-                         pow2, 1.0 / rows, 1.0 / cols)
+                         bool(soft), int(n), rows, cols, _seed_state(int(seed) % (1 << 64)), pow2, 1.0 / rows,
+                         1.0 / cols)
+
+
+@functools.lru_cache(maxsize=64)
+def _seed_state(seed: int) -> np.uint64:
+    """The first hash round of a seed in [0, 2**64) (cached: a hard reference's whole set-up
+    takes a few times a kernel call's dispatch)."""
+    return np.uint64(_seed_hash(np.uint64(seed)))
 
 
 def grid_shape(n: int) -> tuple[int, int]:

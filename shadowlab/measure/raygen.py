@@ -44,8 +44,8 @@ from ..vocab.errors import ParameterError
 from .lightsamples import (LightSampling, Surface, check_range, disk_frame, jitter, on_directions, on_disk, on_square,
                            pixel_hash, point_at, raise_for_point, stratum_point)
 
-__all__ = ["RayBuffers", "covered_pixels", "allocate_rays", "generate_rays", "block_visibility", "hard_block_rays",
-           "hard_block_visibility", "STATUS_BEHIND",
+__all__ = ["RayBuffers", "covered_pixels", "allocate_rays", "generate_rays", "block_visibility", "HardBlocks",
+           "hard_block_rays", "hard_block_visibility", "STATUS_BEHIND",
            "STATUS_FREE", "STATUS_TRACED", "BYTES_PER_RAY", "BYTES_PER_PIXEL", "HARD_BYTES_PER_RAY"]
 
 #: Per-sample outcome written by :func:`generate_rays` when asked: behind the surface (not
@@ -259,29 +259,44 @@ def _tfar_bits(length):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
+def _hard_slot(p3, n3, j, centre, directional, offset, o3, d3, tf, status):
+    """Ray j of a run (see _hard_run) into its slot; (1 if traced else 0, origin finite)."""
+    p = (np.float64(p3[3 * j]), np.float64(p3[3 * j + 1]), np.float64(p3[3 * j + 2]))
+    nv = (np.float64(n3[3 * j]), np.float64(n3[3 * j + 1]), np.float64(n3[3 * j + 2]))
+    o = (p[0] + offset * nv[0], p[1] + offset * nv[1], p[2] + offset * nv[2])
+    state, ux, uy, uz, length = _shadow_ray(p, nv, o, centre, directional)
+    status[j] = state
+    o3[3 * j], o3[3 * j + 1], o3[3 * j + 2] = np.float32(o[0]), np.float32(o[1]), np.float32(o[2])
+    d3[3 * j], d3[3 * j + 1], d3[3 * j + 2] = ux, uy, uz
+    tf[j] = _tfar_bits(np.inf if directional else length)
+    return np.int64(state == STATUS_TRACED), np.isfinite((o[0] + o[1]) + o[2])
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
 def _hard_run(points, normals, a, m, r, centre, directional, offset, o32, d32, tf_bits, ray_pixel, status):
     """The rays of the m covered pixels a..a+m-1 written at ray slots r..r+m-1 whatever their
     status (into ``status[:m]``): points, normals and the ray buffers flat ((3 x pixels) and
-    (3 x rays,)), sliced here so that every access has unit stride, no gather and no branch:
-    LLVM vectorises the loop, interleaved loads and stores included. Returns (traced rays,
-    finite): a non-finite point or normal makes the origin, so the sum of its coordinates,
-    non-finite (one test per ray instead of six; the converse, finite inputs overflowing in
-    float64, only sends the caller to its exact test)."""
+    (3 x rays,)), sliced here so that every access has unit stride, no gather and no branch
+    (one loop per light model, the model a constant in each): LLVM vectorises the loops,
+    interleaved loads and stores included. Returns (traced rays, finite): a non-finite point
+    or normal makes the origin, so the sum of its coordinates, non-finite (one test per ray
+    instead of six; the converse, finite inputs overflowing in float64, only sends the caller
+    to its exact test)."""
     p3, n3 = points[3 * a:3 * (a + m)], normals[3 * a:3 * (a + m)]
     o3, d3, tf, rp = o32[3 * r:3 * (r + m)], d32[3 * r:3 * (r + m)], tf_bits[r:r + m], ray_pixel[r:r + m]
     finite = True
     traced = 0
+    if directional:
+        for j in range(m):
+            t, f = _hard_slot(p3, n3, j, centre, True, offset, o3, d3, tf, status)
+            traced += t
+            finite &= f
+    else:
+        for j in range(m):
+            t, f = _hard_slot(p3, n3, j, centre, False, offset, o3, d3, tf, status)
+            traced += t
+            finite &= f
     for j in range(m):
-        p = (np.float64(p3[3 * j]), np.float64(p3[3 * j + 1]), np.float64(p3[3 * j + 2]))
-        nv = (np.float64(n3[3 * j]), np.float64(n3[3 * j + 1]), np.float64(n3[3 * j + 2]))
-        o = (p[0] + offset * nv[0], p[1] + offset * nv[1], p[2] + offset * nv[2])
-        finite &= np.isfinite((o[0] + o[1]) + o[2])
-        state, ux, uy, uz, length = _shadow_ray(p, nv, o, centre, directional)
-        status[j] = state
-        traced += np.int64(state == STATUS_TRACED)
-        o3[3 * j], o3[3 * j + 1], o3[3 * j + 2] = np.float32(o[0]), np.float32(o[1]), np.float32(o[2])
-        d3[3 * j], d3[3 * j + 1], d3[3 * j + 2] = ux, uy, uz
-        tf[j] = _tfar_bits(np.inf if directional else length)
         rp[j] = np.int32(a + j)
     return traced, finite
 
@@ -453,44 +468,66 @@ def generate_rays(L: LightSampling, surf: Surface, lo: int, hi: int, offset: flo
 _NO_STATUS = np.empty((0, 0), dtype=np.int8)
 
 
+class HardBlocks:
+    """The hard reference of one G-buffer, block by block: the inputs are checked and
+    flattened once, so that a block costs its kernels' dispatch and little more.
+
+    L: the hard LightSampling; points, normals: the G-buffer's (H*W, 3) float32/float64
+    world-space position and geometric normal; mask: (H*W,) bool coverage; offset: the ray
+    origin shift along the normal (world units); vis: (H*W,) float32, the visibility written.
+    """
+
+    def __init__(self, L: LightSampling, points: np.ndarray, normals: np.ndarray, mask: np.ndarray, offset: float,
+                 vis: np.ndarray):
+        size = mask.shape[0] if mask.ndim == 1 else -1
+        if mask.dtype != np.bool_ or size < 0 or vis.dtype != np.float32 or vis.shape != (size,) \
+                or not vis.flags.c_contiguous:
+            raise ParameterError(f"mask and vis must be flat bool and float32 arrays of one size, got {mask.dtype} "
+                                 f"{mask.shape} and {vis.dtype} {vis.shape}")
+        if points.shape != (size, 3) or normals.shape != points.shape or points.dtype != normals.dtype \
+                or points.dtype not in (np.float32, np.float64):
+            raise ParameterError(f"points and normals must be float ({size}, 3) arrays, got {points.dtype} "
+                                 f"{points.shape} and {normals.dtype} {normals.shape}")
+        if L.soft:
+            raise ParameterError("hard_block_rays traces the hard reference (one sample per pixel)")
+        flat = np.ascontiguousarray(mask)
+        self.size, self.vis = size, vis
+        self._inputs = (np.ascontiguousarray(points).reshape(-1), np.ascontiguousarray(normals).reshape(-1), flat,
+                        flat[:size - size % 8].view(np.uint64))
+        self._light = (L.centre, L.kind == DIRECTIONAL, float(offset))
+
+    def rays(self, lo: int, hi: int, rays: RayBuffers, ray_pixel: np.ndarray) -> int:
+        """The rays of pixels ``lo:hi`` (one to the light centre per covered pixel) into
+        ``rays``, each ray's pixel into ``ray_pixel`` ((R,) int32), and the visibility of the
+        pixels that need no tracing into vis: 1 off the mask or at the ray origin, 0 behind the
+        surface (a traced pixel's value is set by :meth:`scatter` from Embree's verdict).
+        ``rays`` and ``ray_pixel`` hold at least ``hi - lo`` rays. Returns the number of rays
+        written; ParameterError if a covered point or normal of the range is not finite. The
+        rays are bit for bit those of :func:`generate_rays`, in pixel order."""
+        lo, hi = int(lo), int(hi)
+        if not 0 <= lo <= hi <= self.size:
+            raise ParameterError(f"range {lo}:{hi} outside the {self.size} pixels")
+        if rays.origins.shape[0] < hi - lo or ray_pixel.dtype != np.int32 or ray_pixel.shape[0] < hi - lo:
+            raise ParameterError(f"ray buffers ({rays.origins.shape[0]} rays, ray_pixel {ray_pixel.dtype} "
+                                 f"{ray_pixel.shape}) do not hold the {hi - lo} pixels' rays")
+        r = int(_hard_runs_kernel(*self._inputs, lo, hi, *self._light, rays.origins.reshape(-1),
+                                  rays.directions.reshape(-1), rays.tfar.view(np.uint32), ray_pixel, self.vis))
+        if r < 0:
+            raise ParameterError(f"surface point of pixel {-1 - r} or its normal is not finite "
+                                 "(G-buffer position / geometric_normal)")
+        return r
+
+    def scatter(self, blocked: np.ndarray, ray_pixel: np.ndarray) -> None:
+        """Embree's verdicts on the rays of :meth:`rays` into vis (:func:`hard_block_visibility`)."""
+        hard_block_visibility(blocked, ray_pixel, self.vis)
+
+
 def hard_block_rays(L: LightSampling, points: np.ndarray, normals: np.ndarray, mask: np.ndarray, lo: int, hi: int,
                     offset: float, rays: RayBuffers, ray_pixel: np.ndarray, vis: np.ndarray) -> int:
-    """The hard reference's rays of G-buffer pixels ``lo:hi`` (one to the light centre per
-    covered pixel) into ``rays``, and the visibility of the pixels that need no tracing.
-
-    points, normals: the G-buffer's (H*W, 3) float32/float64 world-space position and
-    geometric normal; mask: (H*W,) bool coverage; vis: (H*W,) float32, receives 1 off the
-    mask or at the ray origin and 0 behind the surface for pixels lo:hi (a traced pixel's
-    value is set by :func:`hard_block_visibility` from Embree's verdict); ray_pixel: (R,)
-    int32, the pixel of each ray. ``rays`` and ``ray_pixel`` hold at least ``hi - lo`` rays.
-    Returns the number of rays written; ParameterError if a covered point or normal of the
-    range is not finite. The rays are bit for bit those of :func:`generate_rays`.
-    """
-    lo, hi = int(lo), int(hi)
-    size = mask.shape[0] if mask.ndim == 1 else -1
-    if mask.dtype != np.bool_ or size < 0 or vis.dtype != np.float32 or vis.shape != (size,):
-        raise ParameterError(f"mask and vis must be flat bool and float32 arrays of one size, got {mask.dtype} "
-                             f"{mask.shape} and {vis.dtype} {vis.shape}")
-    if points.shape != (size, 3) or normals.shape != points.shape or points.dtype != normals.dtype \
-            or points.dtype not in (np.float32, np.float64):
-        raise ParameterError(f"points and normals must be float ({size}, 3) arrays, got {points.dtype} {points.shape} "
-                             f"and {normals.dtype} {normals.shape}")
-    if not 0 <= lo <= hi <= size:
-        raise ParameterError(f"range {lo}:{hi} outside the {size} pixels")
-    if rays.origins.shape[0] < hi - lo or ray_pixel.dtype != np.int32 or ray_pixel.shape[0] < hi - lo:
-        raise ParameterError(f"ray buffers ({rays.origins.shape[0]} rays, ray_pixel {ray_pixel.dtype} "
-                             f"{ray_pixel.shape}) do not hold the {hi - lo} pixels' rays")
-    if L.soft:
-        raise ParameterError("hard_block_rays traces the hard reference (one sample per pixel)")
-    flat = mask if mask.flags.c_contiguous else np.ascontiguousarray(mask)
-    words = flat[:size - size % 8].view(np.uint64)
-    r = int(_hard_runs_kernel(points.reshape(-1), normals.reshape(-1), flat, words, lo, hi, L.centre,
-                              L.kind == DIRECTIONAL, float(offset), rays.origins.reshape(-1),
-                              rays.directions.reshape(-1), rays.tfar.view(np.uint32), ray_pixel, vis))
-    if r < 0:
-        raise ParameterError(f"surface point of pixel {-1 - r} or its normal is not finite "
-                             "(G-buffer position / geometric_normal)")
-    return r
+    """The hard reference's rays of G-buffer pixels ``lo:hi`` into ``rays`` and ``ray_pixel``,
+    and the visibility of the pixels that need no tracing into ``vis``: one block of
+    :class:`HardBlocks` (its arguments, and :meth:`HardBlocks.rays`'s)."""
+    return HardBlocks(L, points, normals, mask, offset, vis).rays(lo, hi, rays, ray_pixel)
 
 
 def hard_block_visibility(blocked: np.ndarray, ray_pixel: np.ndarray, vis: np.ndarray) -> None:

@@ -264,18 +264,17 @@ class RayCaster:
             if a.dtype != np.float32 or a.shape != shape or not a.flags.c_contiguous:
                 raise ParameterError(f"{name} must be C-contiguous float32 {shape if n >= 0 else '(N, 3)'}, "
                                      f"got {a.dtype} {a.shape}")
-        out = np.zeros(n, dtype=bool)
         if n == 0 or self._scene is None:
-            return out
+            return np.zeros(n, dtype=bool)
+        if not threaded:   # the whole call is Embree's: no staging, no slicing (a block costs microseconds)
+            return np.not_equal(self._scene.run(origins, directions, dists=tfar, query="OCCLUDED"), -1)
+        out = np.empty(n, dtype=bool)
 
         def work(lo: int, hi: int) -> None:
             geom = self._scene.run(origins[lo:hi], directions[lo:hi], dists=tfar[lo:hi], query="OCCLUDED")
             np.not_equal(geom, -1, out=out[lo:hi])
 
-        if threaded:
-            self._parallel(work, n)
-        else:
-            work(0, n)
+        self._parallel(work, n)
         return out
 
     def first_hit(self, origins, directions, tmax=None) -> Tuple[np.ndarray, np.ndarray]:

@@ -80,8 +80,8 @@ from ..vocab.constants import LIGHT_TYPES
 from ..vocab.errors import ParameterError
 from ..vocab.params import check_samples, check_seed
 from .lightsamples import grid_shape, hash_uniforms, light_targets, make_sampling, make_surface
-from .raygen import (BYTES_PER_PIXEL, BYTES_PER_RAY, HARD_BYTES_PER_RAY, STATUS_FREE, STATUS_TRACED, allocate_rays,
-                     block_visibility, covered_pixels, generate_rays, hard_block_rays, hard_block_visibility)
+from .raygen import (BYTES_PER_PIXEL, BYTES_PER_RAY, HARD_BYTES_PER_RAY, STATUS_FREE, STATUS_TRACED, HardBlocks,
+                     allocate_rays, block_visibility, covered_pixels, generate_rays)
 from .raytrace import RayCaster
 
 __all__ = ["RAY_OFFSET_REL", "REFERENCE_CHUNK_RAYS", "reference_visibility", "stratified_grid_shape",
@@ -103,9 +103,10 @@ REFERENCE_CHUNK_RAYS: int = 1 << 20
 
 #: Smallest block of rays a worker thread takes (amortises the per-block call overhead).
 _MIN_BLOCK_RAYS: int = 1 << 15
-#: Smallest block of pixels of the hard reference: its blocks cost three calls and no scan,
-#: so they can be small, and the threads finish within a few microseconds of each other.
-_MIN_HARD_BLOCK_PIXELS: int = 1 << 13
+#: Smallest block of pixels of the hard reference. A block costs ~15 us of calls (three
+#: kernels and Embree's entry) and, on the demo, ~0.1 ms of tracing per 4096 pixels: the
+#: last blocks bound how long one thread waits for the other at the end.
+_MIN_HARD_BLOCK_PIXELS: int = 1 << 12
 
 
 def sample_uniforms(seed: int, pixel: np.ndarray, sample: np.ndarray, dim: int) -> np.ndarray:
@@ -127,8 +128,12 @@ def stratified_grid_shape(n: int) -> tuple[int, int]:
 
 
 # ---------------------------------------------------------------- validation
-def light_params(light) -> dict:
-    """Read and validate the light fields used here (float64 world space)."""
+def light_params(light, hard: bool = False) -> dict:
+    """Read and validate the light fields used here (float64 world space).
+
+    ``hard``: only those the hard reference reads -- a spot light's basis (``right``, ``up``,
+    ``forward``, which ``light.basis()`` computes with two cross products: most of this
+    function's time) is left out, as it only spans the square of the soft samples."""
     ltype = getattr(light, "type", None)
     if ltype not in LIGHT_TYPES:
         raise ParameterError(f"light.type must be one of {LIGHT_TYPES}, got {ltype!r}")
@@ -141,7 +146,7 @@ def light_params(light) -> dict:
         if not (math.isfinite(size) and size >= 0.0):
             raise ParameterError(f"light.size must be finite and >= 0, got {size}")
         p.update(position=pos, size=size)
-    if ltype in ("spot", "directional"):
+    if ltype == "directional" or (ltype == "spot" and not hard):
         basis = [np.asarray(v, dtype=np.float64) for v in light.basis()]
         if len(basis) != 3 or any(v.shape != (3,) or not np.all(np.isfinite(v)) for v in basis):
             raise ParameterError("light.basis() must return three finite (3,) vectors (right, up, forward)")
@@ -378,6 +383,8 @@ def _trace_hard_blocks(caster: RayCaster, L, points: np.ndarray, normals: np.nda
             state["pixel"] = hi
             return lo, hi
 
+    blocks = HardBlocks(L, points, normals, mask, offset, vis)
+
     def worker() -> tuple[int, float]:
         rays = allocate_rays(per_block, 1)
         ray_pixel = np.empty(per_block, dtype=np.int32)
@@ -388,11 +395,11 @@ def _trace_hard_blocks(caster: RayCaster, L, points: np.ndarray, normals: np.nda
                 break
             lo, hi = block
             try:
-                r = hard_block_rays(L, points, normals, mask, lo, hi, offset, rays, ray_pixel, vis)
+                r = blocks.rays(lo, hi, rays, ray_pixel)
                 t0 = time.perf_counter()
                 blocked = caster.occluded_rays(rays.origins[:r], rays.directions[:r], rays.tfar[:r])
                 seconds += time.perf_counter() - t0
-                hard_block_visibility(blocked, ray_pixel, vis)
+                blocks.scatter(blocked, ray_pixel)
             except BaseException:
                 failed.set()
                 raise
@@ -455,7 +462,7 @@ def reference_visibility(scene, gb, samples: int = 1, seed: int = 0, progress: b
     t_start = time.perf_counter()
     samples_i = check_samples(samples)
     seed = check_seed(seed, "the reference seed")
-    lp = light_params(scene.light)
+    lp = light_params(scene.light, hard=samples_i == 1)
     scene_digest, gb_digest = getattr(scene, "digest", None), getattr(gb, "scene_digest", None)
     if scene_digest is not None and gb_digest is not None and scene_digest != gb_digest:
         raise ParameterError(f"the G-buffer was rendered from another scene than the one given to the reference "
