@@ -308,8 +308,8 @@ def _hard_runs_kernel(points, normals, mask, words, lo, hi, centre, directional,
     uncovered pixels get vis = 1 (eight at a time where a word of the mask is clear), runs
     of up to _HARD_RUN covered ones (eight at a time where a word is all covered) go
     through :func:`_hard_run`, whose rays are already in place when all are traced (the
-    usual case); otherwise the traced ones after the first untraced one are moved down over
-    the others, which get vis (0 behind the surface, 1 at the origin). Returns the rays written, or -1 - pixel for a
+    usual case); otherwise each untraced pixel gets vis (0 behind the surface, 1 at the
+    origin) and its slot the run's last traced ray, so the traced rays are the first ones. Returns the rays written, or -1 - pixel for a
     non-finite covered point or normal. ``words``: the mask's first 8 x len(words) bytes
     as uint64."""
     status = np.empty(_HARD_RUN, np.int8)
@@ -341,21 +341,24 @@ def _hard_runs_kernel(points, normals, mask, words, lo, hi, centre, directional,
         if traced == m:
             r += m
             continue
-        j0 = 0
-        while status[j0] == STATUS_TRACED:   # the rays before the first untraced one stay
-            j0 += 1
-        w = r + j0
-        for j in range(j0, m):
-            state = status[j]
-            if state == STATUS_TRACED:
-                k = r + j
-                for c in range(3):
-                    o32[3 * w + c], d32[3 * w + c] = o32[3 * k + c], d32[3 * k + c]
-                tf_bits[w], ray_pixel[w] = tf_bits[k], ray_pixel[k]
-                w += 1
-            else:
-                vis[a + j] = 0.0 if state == STATUS_BEHIND else 1.0
-        r = w
+        # Each hole (an untraced pixel) takes the run's last traced ray: one move per hole.
+        j, last = 0, m - 1
+        while j <= last:
+            if status[j] == STATUS_TRACED:
+                j += 1
+                continue
+            vis[a + j] = 0.0 if status[j] == STATUS_BEHIND else 1.0
+            while last > j and status[last] != STATUS_TRACED:
+                vis[a + last] = 0.0 if status[last] == STATUS_BEHIND else 1.0
+                last -= 1
+            if last == j:
+                break
+            w, k = r + j, r + last
+            for c in range(3):
+                o32[3 * w + c], d32[3 * w + c] = o32[3 * k + c], d32[3 * k + c]
+            tf_bits[w], ray_pixel[w] = tf_bits[k], ray_pixel[k]
+            j, last = j + 1, last - 1
+        r += traced
     return r
 
 
@@ -503,7 +506,8 @@ class HardBlocks:
         surface (a traced pixel's value is set by :meth:`scatter` from Embree's verdict).
         ``rays`` and ``ray_pixel`` hold at least ``hi - lo`` rays. Returns the number of rays
         written; ParameterError if a covered point or normal of the range is not finite. The
-        rays are bit for bit those of :func:`generate_rays`, in pixel order."""
+        rays are bit for bit those of :func:`generate_rays`, in pixel order but where a run of
+        covered pixels holds an untraced one: its slot takes the run's last ray."""
         lo, hi = int(lo), int(hi)
         if not 0 <= lo <= hi <= self.size:
             raise ParameterError(f"range {lo}:{hi} outside the {self.size} pixels")
