@@ -87,6 +87,19 @@ def test_report_only_rewrites_markdown(quick_run):
     assert "## small" in (out / "results.md").read_text()
 
 
+def test_reference_only_runs_the_reference_rows_alone(tmp_path):
+    """--reference-only: the reference rows (both visibilities agreed on each), no scenes, no GL."""
+    proc = subprocess.run([sys.executable, "-m", "benchmarks", "--quick", "--reference-only", "--threads", "1",
+                           "--out", str(tmp_path)], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert results["runs"]["1"]["scenes"] == {} and "renderer" not in results["runs"]["1"]
+    rows = results["reference"]["rows"]
+    assert {(r["scene"], r["samples"]) for r in rows} == {(s, n) for s in ("small", "heavy") for n in (1, 16)}
+    assert all(r["agree"] and len(r["shadowlab_s"]) == results["repeats"] for r in rows)
+    assert "Reference rows only" in (tmp_path / "results.md").read_text() and "reference small 1 spp" in proc.stdout
+
+
 def test_gate_refuses_wrong_output():
     scene = bench.build_scene("small", quick=True)
     sm, gb = render_shadow_map(scene), render_gbuffer(scene)

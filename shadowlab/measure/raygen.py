@@ -10,7 +10,11 @@ implementation of their positions) and write
   rays) go densely through a loop LLVM vectorises, then are packed;
 
 and :func:`block_visibility` reduces Embree's per-ray verdicts to per-pixel visibility;
-:func:`covered_pixels` finds a block's covered G-buffer pixels.
+:func:`covered_pixels` finds a block's covered G-buffer pixels. The hard reference of a
+G-buffer (one ray per covered pixel) has a path of its own, :class:`HardBlocks`: per block
+of pixels, one pass finds the runs of covered pixels and writes each run's rays straight
+into their slots through one vectorised loop (no gather, no packing), then one more call
+scatters Embree's verdicts to the pixels.
 
 Bit-exactness
 -------------

@@ -356,10 +356,10 @@ def _trace_hard_blocks(caster: RayCaster, L, points: np.ndarray, normals: np.nda
                        offset: float, chunk_rays: int, vis: np.ndarray, progress: bool) -> tuple[int, float, int, int]:
     """:func:`_trace_blocks` for the hard reference (one ray per covered pixel): a block is a
     guided share, 1 / (2 * threads), of the *pixels* left (covered or not, between
-    _MIN_HARD_BLOCK_PIXELS and the memory bound), which one kernel call lists, generates
-    and packs (:func:`raygen.hard_block_rays`, writing the untraced pixels' visibility),
-    Embree traces and one more call scatters to the traced pixels; no pass over the
-    coverage or the pixels before it. Returns what _trace_blocks returns."""
+    _MIN_HARD_BLOCK_PIXELS and the memory bound), whose rays one kernel call writes in place
+    (:meth:`raygen.HardBlocks.rays`, also writing the untraced pixels' visibility), Embree
+    traces and one more call scatters to the traced pixels; no pass over the coverage or the
+    pixels before it. Returns what _trace_blocks returns."""
     workers = max(1, caster.threads)
     size = mask.size
     cap = max(1, chunk_rays // workers)           # pixels, so rays, per block: the memory bound

@@ -60,15 +60,20 @@ THREAD_COUNTS = (1, 2)
 
 def run(out_dir, quick: bool = False, scenes=SCENE_NAMES, threads=THREAD_COUNTS, repeats=None,
         warmup: int = WARMUP_ROUNDS, sweep: bool = True, first: bool = True, memory: bool = True,
-        reference: bool = True, models=None, log=print, startup_repeats=None, startup_only: bool = False) -> dict:
+        reference: bool = True, models=None, log=print, startup_repeats=None, startup_only: bool = False,
+        reference_only: bool = False) -> dict:
     """Run the whole benchmark; writes results.json, results.md (and scaling.png) into ``out_dir``.
 
     ``models``: the folder with the scenes' model files (default
     :func:`.scenes.default_models_dir`). ``first``: the start-up runs (:mod:`.startup`,
-    ``startup_repeats`` repeats); ``startup_only``: those alone (no GL, no scenes).
+    ``startup_repeats`` repeats); ``startup_only``: those alone (no GL, no scenes);
+    ``reference_only``: the reference rows alone (:mod:`.reference`, at the largest of
+    ``threads``; no GL).
     """
     if startup_only:
         scenes, threads, memory, first = (), (), False, True
+    elif reference_only:
+        scenes, threads, memory, first, sweep, reference = (), (max(threads),), False, False, False, True
     else:
         require_moderngl()  # one line now, not a worker's traceback later
     models_dir = resolve_models_dir(models)
@@ -145,6 +150,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    f"quick {QUICK_STARTUP_REPEATS})")
     p.add_argument("--startup-only", action="store_true", help="only the start-up runs (cold and warm "
                    "`shadowlab demo`, first pcss and vsm; no GL needed)")
+    p.add_argument("--reference-only", action="store_true", help="only the reference rows (shadowlab's "
+                   "ray-traced reference against Embree alone, at the largest --threads; no GL needed)")
     for flag, what in (("sweep", "scaling sweeps"), ("first-call", "start-up runs (cold and warm demo)"),
                        ("memory", "peak-memory subprocesses"), ("reference", "reference rays/s")):
         p.add_argument(f"--no-{flag}", action="store_true", help=f"skip the {what}")
@@ -173,12 +180,14 @@ def run_from_args(args) -> int:
         raise ShadowlabError("--startup-repeats must be >= 1")
     if args.startup_only and args.no_first_call:
         raise ShadowlabError("--startup-only and --no-first-call exclude each other")
+    if args.reference_only and (args.startup_only or args.no_reference):
+        raise ShadowlabError("--reference-only excludes --startup-only and --no-reference")
     if args.models and not Path(args.models).expanduser().is_dir():
         raise ShadowlabError(f"--models {args.models}: not a folder")
     run(args.out, quick=args.quick, scenes=scenes, threads=threads, repeats=args.repeats, warmup=args.warmup,
         sweep=not args.no_sweep, first=not args.no_first_call, memory=not args.no_memory,
         reference=not args.no_reference, models=args.models, startup_repeats=args.startup_repeats,
-        startup_only=args.startup_only)
+        startup_only=args.startup_only, reference_only=args.reference_only)
     return 0
 
 

@@ -129,9 +129,11 @@ def markdown(results: dict, summary: dict) -> str:
     m = results["machine"]
     lines = ["# shadowlab vs Mesa llvmpipe", "",
              f"Measured {results['date']} on {m['cpu']} ({m['cores']} cores), {m['platform']}; "
-             f"GL: {results.get('renderer', '?')}; Python {m['python']}, NumPy {m['numpy']}, Numba {m['numba']}.",
+             f"GL: {results.get('renderer') or 'not used'}; Python {m['python']}, NumPy {m['numpy']}, "
+             f"Numba {m['numba']}.",
              (f"Medians of {results['repeats']} interleaved rounds (A B A B) after {results['warmup']} warm-up "
-              f"round(s); times in ms; ratio = shadowlab / llvmpipe (< 1: shadowlab faster). " if results["runs"]
+              f"round(s); times in ms; ratio = shadowlab / llvmpipe (< 1: shadowlab faster). " if summary["scenes"]
+              else "Reference rows only (--reference-only). " if results.get("reference")
               else "Start-up runs only (--startup-only). ")
              + f"The machine was shared with other jobs, so times are noisy.", ""]
     threads = [str(t) for t in results["threads"]]
@@ -316,7 +318,8 @@ def print_summary(summary: dict, out_dir: Path) -> None:
             parts.append(f"{item.split(':')[0]} {ratios}")
         print(f"  {name}: ratio shadowlab/llvmpipe (1t/2t): " + ", ".join(parts))
     met = [t for t in summary["targets"] if t["met"]]
-    print(f"  targets met: {len(met)} of {len(summary['targets'])}")
+    if summary["scenes"]:
+        print(f"  targets met: {len(met)} of {len(summary['targets'])}")
     if "first_render_warm_s" in summary:
         print(f"  first render, warm cache: {summary['first_render_warm_s']:.2f} s "
               f"(target < {FIRST_RENDER_TARGET_S} s)")

@@ -57,6 +57,11 @@ def timing_worker(spec: dict) -> dict:
     numba.set_num_threads(threads)
     result = {"threads": threads, "numba_threads": numba.get_num_threads(),
               "lp_num_threads": os.environ.get("LP_NUM_THREADS"), "scenes": {}}
+    if not spec["scenes"] and not spec.get("sweep"):   # the reference rows alone need no GL
+        if spec.get("reference"):
+            result["reference"] = reference_rows(spec["quick"], threads, spec["repeats"], spec["warmup"])
+        result["maxrss_bytes"] = maxrss_bytes()
+        return result
     with GLPeer(require_llvmpipe=True) as peer:
         result["renderer"] = peer.renderer()
         gl = GLShadowRenderer(peer)
