@@ -10,7 +10,11 @@ implementation of their positions) and write
   rays) go densely through a loop LLVM vectorises, then are packed;
 
 and :func:`block_visibility` reduces Embree's per-ray verdicts to per-pixel visibility;
-:func:`covered_pixels` finds a block's covered G-buffer pixels.
+:func:`covered_pixels` finds a block's covered G-buffer pixels. The hard reference of a
+G-buffer (one ray per covered pixel) has a path of its own, :class:`HardBlocks`: per block
+of pixels, one pass finds the runs of covered pixels and writes each run's rays straight
+into their slots through one vectorised loop (no gather, no packing), then one more call
+scatters Embree's verdicts to the pixels.
 
 Bit-exactness
 -------------
@@ -44,8 +48,8 @@ from ..vocab.errors import ParameterError
 from .lightsamples import (LightSampling, Surface, check_range, disk_frame, jitter, on_directions, on_disk, on_square,
                            pixel_hash, point_at, raise_for_point, stratum_point)
 
-__all__ = ["RayBuffers", "covered_pixels", "allocate_rays", "generate_rays", "block_visibility", "hard_block_rays",
-           "hard_block_visibility", "STATUS_BEHIND",
+__all__ = ["RayBuffers", "covered_pixels", "allocate_rays", "generate_rays", "block_visibility", "HardBlocks",
+           "hard_block_rays", "hard_block_visibility", "STATUS_BEHIND",
            "STATUS_FREE", "STATUS_TRACED", "BYTES_PER_RAY", "BYTES_PER_PIXEL", "HARD_BYTES_PER_RAY"]
 
 #: Per-sample outcome written by :func:`generate_rays` when asked: behind the surface (not
@@ -90,8 +94,11 @@ class _Scratch(NamedTuple):
     oz: np.ndarray
 
 
-#: Pixels per batch of the hard (one ray per pixel) path.
-_HARD_BATCH = 256
+#: Pixels per batch of the hard (one ray per pixel) path of generate_rays, and covered pixels
+#: per run of the hard reference's block kernel (its status scratch stays in L1).
+_HARD_BATCH = _HARD_RUN = 256
+#: Eight covered pixels: a word of a bool mask whose eight bytes are all 1.
+_ALL_COVERED = np.uint64(0x0101010101010101)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -101,8 +108,10 @@ def _finite(p, nv):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _ray(S, k, p, nrm, o, t, directional):
-    """Sample k with target t seen from point p (normal nrm, ray origin o) into scratch S."""
+def _shadow_ray(p, nrm, o, t, directional):
+    """The ray from origin o of surface point p (normal nrm) to target t, or along the unit
+    direction t if ``directional``: (status, float32 unit direction x, y, z, float64 |d|).
+    The one implementation of the ray (every kernel's rays come from here)."""
     if directional:
         lx, ly, lz = t
         dx, dy, dz = t
@@ -111,10 +120,18 @@ def _ray(S, k, p, nrm, o, t, directional):
         dx, dy, dz = t[0] - o[0], t[1] - o[1], t[2] - o[2]
     front = (nrm[0] * lx + nrm[2] * lz) + nrm[1] * ly > 0.0
     length = math.sqrt((dx * dx + dy * dy) + dz * dz)
-    S.status[k] = np.int8(front) * (np.int8(1) + np.int8(length > 0.0))
-    S.dx[k] = np.float32(dx / length)
-    S.dy[k] = np.float32(dy / length)
-    S.dz[k] = np.float32(dz / length)
+    status = np.int8(front) * (np.int8(1) + np.int8(length > 0.0))
+    return status, np.float32(dx / length), np.float32(dy / length), np.float32(dz / length), length
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _ray(S, k, p, nrm, o, t, directional):
+    """Sample k with target t seen from point p (normal nrm, ray origin o) into scratch S."""
+    status, ux, uy, uz, length = _shadow_ray(p, nrm, o, t, directional)
+    S.status[k] = status
+    S.dx[k] = ux
+    S.dy[k] = uy
+    S.dz[k] = uz
     S.tf[k] = np.float32(np.inf) if directional else np.float32(length)
 
 
@@ -238,52 +255,114 @@ def _hard_kernel(L, surf, lo, hi, offset, rays, status, S):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _hard_block_kernel(L, points, normals, mask, lo, hi, offset, o32, d32, tf32, ray_pixel, vis):
-    """The hard reference of the G-buffer pixels lo..hi in one pass: vis = 1 off the mask, 0
-    behind the surface, 1 at the origin; each traced ray packed with its pixel in
-    ``ray_pixel``. Per batch of pixels: the covered ones listed (no branch), their points
-    gathered, their rays computed densely (the loop LLVM vectorises, as _hard_kernel's) and
-    packed by unconditional stores at the next slot (a slot is only kept for a traced ray).
-    Returns the rays written, or -1 - pixel for a non-finite covered point or normal."""
-    B = _HARD_BATCH
-    S = _Scratch(np.empty(B, np.float32), np.empty(B, np.float32), np.empty(B, np.float32), np.empty(B, np.float32),
-                 np.empty(B, np.int8), np.empty(B, np.float32), np.empty(B, np.float32), np.empty(B, np.float32))
-    G = np.empty((6, B))
-    index = np.empty(B, np.int64)
-    tf_bits = S.tf.view(np.uint32)
-    directional = L.kind == DIRECTIONAL
+def _tfar_bits(length):
+    """Embree's inclusive tfar of a ray ending at ``length`` (float64): the bits of
+    nextafter(float32(length), 0), i.e. float32(length)'s bits - 1 unless they are 0."""
+    bits = np.float32(length).view(np.uint32)
+    return bits - np.uint32(bits != 0)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _hard_slot(p3, n3, j, centre, directional, offset, o3, d3, tf, status):
+    """Ray j of a run (see _hard_run) into its slot; (1 if traced else 0, origin finite)."""
+    p = (np.float64(p3[3 * j]), np.float64(p3[3 * j + 1]), np.float64(p3[3 * j + 2]))
+    nv = (np.float64(n3[3 * j]), np.float64(n3[3 * j + 1]), np.float64(n3[3 * j + 2]))
+    o = (p[0] + offset * nv[0], p[1] + offset * nv[1], p[2] + offset * nv[2])
+    state, ux, uy, uz, length = _shadow_ray(p, nv, o, centre, directional)
+    status[j] = state
+    o3[3 * j], o3[3 * j + 1], o3[3 * j + 2] = np.float32(o[0]), np.float32(o[1]), np.float32(o[2])
+    d3[3 * j], d3[3 * j + 1], d3[3 * j + 2] = ux, uy, uz
+    tf[j] = _tfar_bits(np.inf if directional else length)
+    return np.int64(state == STATUS_TRACED), np.isfinite((o[0] + o[1]) + o[2])
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _hard_run(points, normals, a, m, r, centre, directional, offset, o32, d32, tf_bits, ray_pixel, status):
+    """The rays of the m covered pixels a..a+m-1 written at ray slots r..r+m-1 whatever their
+    status (into ``status[:m]``): points, normals and the ray buffers flat ((3 x pixels) and
+    (3 x rays,)), sliced here so that every access has unit stride, no gather and no branch
+    (one loop per light model, the model a constant in each): LLVM vectorises the loops,
+    interleaved loads and stores included. Returns (traced rays, finite): a non-finite point
+    or normal makes the origin, so the sum of its coordinates, non-finite (one test per ray
+    instead of six; the converse, finite inputs overflowing in float64, only sends the caller
+    to its exact test)."""
+    p3, n3 = points[3 * a:3 * (a + m)], normals[3 * a:3 * (a + m)]
+    o3, d3, tf, rp = o32[3 * r:3 * (r + m)], d32[3 * r:3 * (r + m)], tf_bits[r:r + m], ray_pixel[r:r + m]
+    finite = True
+    traced = 0
+    if directional:
+        for j in range(m):
+            t, f = _hard_slot(p3, n3, j, centre, True, offset, o3, d3, tf, status)
+            traced += t
+            finite &= f
+    else:
+        for j in range(m):
+            t, f = _hard_slot(p3, n3, j, centre, False, offset, o3, d3, tf, status)
+            traced += t
+            finite &= f
+    for j in range(m):
+        rp[j] = np.int32(a + j)
+    return traced, finite
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _hard_runs_kernel(points, normals, mask, words, lo, hi, centre, directional, offset, o32, d32, tf_bits, ray_pixel,
+                      vis):
+    """The hard reference of the G-buffer pixels lo..hi in one pass over them: runs of
+    uncovered pixels get vis = 1 (eight at a time where a word of the mask is clear), runs
+    of up to _HARD_RUN covered ones (eight at a time where a word is all covered) go
+    through :func:`_hard_run`, whose rays are already in place when all are traced (the
+    usual case); otherwise each untraced pixel gets vis (0 behind the surface, 1 at the
+    origin) and its slot the run's last traced ray, so the traced rays are the first ones. Returns the rays written, or -1 - pixel for a
+    non-finite covered point or normal. ``words``: the mask's first 8 x len(words) bytes
+    as uint64."""
+    status = np.empty(_HARD_RUN, np.int8)
     r = 0
-    for b in range(lo, hi, B):
-        m = 0
-        for i in range(b, min(b + B, hi)):
-            vis[i] = 1.0
-            index[m] = i
-            m += np.int64(mask[i])
-        for j in range(m):
-            q = index[j]
-            G[0, j], G[1, j], G[2, j] = points[q, 0], points[q, 1], points[q, 2]
-            G[3, j], G[4, j], G[5, j] = normals[q, 0], normals[q, 1], normals[q, 2]
-        finite = True
-        for j in range(m):
-            p, nv = (G[0, j], G[1, j], G[2, j]), (G[3, j], G[4, j], G[5, j])
-            finite &= _finite(p, nv)
-            o = (p[0] + offset * nv[0], p[1] + offset * nv[1], p[2] + offset * nv[2])
-            _ray(S, j, p, nv, o, L.centre, directional)
-            S.ox[j], S.oy[j], S.oz[j] = np.float32(o[0]), np.float32(o[1]), np.float32(o[2])
+    i = lo
+    while i < hi:
+        while i < hi and not mask[i]:
+            if i & 7 == 0 and i + 8 <= hi and words[i >> 3] == 0:
+                for k in range(i, i + 8):
+                    vis[k] = 1.0
+                i += 8
+            else:
+                vis[i] = 1.0
+                i += 1
+        a = i
+        end = min(hi, a + _HARD_RUN)
+        while i < end and mask[i]:
+            i += 8 if i & 7 == 0 and i + 8 <= end and words[i >> 3] == _ALL_COVERED else 1
+        m = i - a
+        if m == 0:
+            break
+        traced, finite = _hard_run(points, normals, a, m, r, centre, directional, offset, o32, d32, tf_bits,
+                                   ray_pixel, status)
         if not finite:
-            for j in range(m):
-                if not _finite((G[0, j], G[1, j], G[2, j]), (G[3, j], G[4, j], G[5, j])):
-                    return -1 - index[j]
-        _round_down_tfar(tf_bits, m)
-        for j in range(m):
-            # r <= the covered pixels before this one < hi - lo <= the buffers' rays.
-            state = S.status[j]
-            o32[r, 0], o32[r, 1], o32[r, 2] = S.ox[j], S.oy[j], S.oz[j]
-            d32[r, 0], d32[r, 1], d32[r, 2] = S.dx[j], S.dy[j], S.dz[j]
-            tf32[r] = S.tf[j]
-            ray_pixel[r] = np.int32(index[j])
-            vis[index[j]] = 0.0 if state == STATUS_BEHIND else 1.0
-            r += np.int64(state == STATUS_TRACED)
+            for q in range(a, i):
+                if not _finite((points[3 * q], points[3 * q + 1], points[3 * q + 2]),
+                               (normals[3 * q], normals[3 * q + 1], normals[3 * q + 2])):
+                    return -1 - q
+        if traced == m:
+            r += m
+            continue
+        # Each hole (an untraced pixel) takes the run's last traced ray: one move per hole.
+        j, last = 0, m - 1
+        while j <= last:
+            if status[j] == STATUS_TRACED:
+                j += 1
+                continue
+            vis[a + j] = 0.0 if status[j] == STATUS_BEHIND else 1.0
+            while last > j and status[last] != STATUS_TRACED:
+                vis[a + last] = 0.0 if status[last] == STATUS_BEHIND else 1.0
+                last -= 1
+            if last == j:
+                break
+            w, k = r + j, r + last
+            for c in range(3):
+                o32[3 * w + c], d32[3 * w + c] = o32[3 * k + c], d32[3 * k + c]
+            tf_bits[w], ray_pixel[w] = tf_bits[k], ray_pixel[k]
+            j, last = j + 1, last - 1
+        r += traced
     return r
 
 
@@ -396,41 +475,67 @@ def generate_rays(L: LightSampling, surf: Surface, lo: int, hi: int, offset: flo
 _NO_STATUS = np.empty((0, 0), dtype=np.int8)
 
 
+class HardBlocks:
+    """The hard reference of one G-buffer, block by block: the inputs are checked and
+    flattened once, so that a block costs its kernels' dispatch and little more.
+
+    L: the hard LightSampling; points, normals: the G-buffer's (H*W, 3) float32/float64
+    world-space position and geometric normal; mask: (H*W,) bool coverage; offset: the ray
+    origin shift along the normal (world units); vis: (H*W,) float32, the visibility written.
+    """
+
+    def __init__(self, L: LightSampling, points: np.ndarray, normals: np.ndarray, mask: np.ndarray, offset: float,
+                 vis: np.ndarray):
+        size = mask.shape[0] if mask.ndim == 1 else -1
+        if mask.dtype != np.bool_ or size < 0 or vis.dtype != np.float32 or vis.shape != (size,) \
+                or not vis.flags.c_contiguous:
+            raise ParameterError(f"mask and vis must be flat bool and float32 arrays of one size, got {mask.dtype} "
+                                 f"{mask.shape} and {vis.dtype} {vis.shape}")
+        if points.shape != (size, 3) or normals.shape != points.shape or points.dtype != normals.dtype \
+                or points.dtype not in (np.float32, np.float64):
+            raise ParameterError(f"points and normals must be float ({size}, 3) arrays, got {points.dtype} "
+                                 f"{points.shape} and {normals.dtype} {normals.shape}")
+        if L.soft:
+            raise ParameterError("hard_block_rays traces the hard reference (one sample per pixel)")
+        flat = np.ascontiguousarray(mask)
+        self.size, self.vis = size, vis
+        self._inputs = (np.ascontiguousarray(points).reshape(-1), np.ascontiguousarray(normals).reshape(-1), flat,
+                        flat[:size - size % 8].view(np.uint64))
+        self._light = (L.centre, L.kind == DIRECTIONAL, float(offset))
+
+    def rays(self, lo: int, hi: int, rays: RayBuffers, ray_pixel: np.ndarray) -> int:
+        """The rays of pixels ``lo:hi`` (one to the light centre per covered pixel) into
+        ``rays``, each ray's pixel into ``ray_pixel`` ((R,) int32), and the visibility of the
+        pixels that need no tracing into vis: 1 off the mask or at the ray origin, 0 behind the
+        surface (a traced pixel's value is set by :meth:`scatter` from Embree's verdict).
+        ``rays`` and ``ray_pixel`` hold at least ``hi - lo`` rays. Returns the number of rays
+        written; ParameterError if a covered point or normal of the range is not finite. The
+        rays are bit for bit those of :func:`generate_rays`, in pixel order but where a run of
+        covered pixels holds an untraced one: its slot takes the run's last ray."""
+        lo, hi = int(lo), int(hi)
+        if not 0 <= lo <= hi <= self.size:
+            raise ParameterError(f"range {lo}:{hi} outside the {self.size} pixels")
+        if rays.origins.shape[0] < hi - lo or ray_pixel.dtype != np.int32 or ray_pixel.shape[0] < hi - lo:
+            raise ParameterError(f"ray buffers ({rays.origins.shape[0]} rays, ray_pixel {ray_pixel.dtype} "
+                                 f"{ray_pixel.shape}) do not hold the {hi - lo} pixels' rays")
+        r = int(_hard_runs_kernel(*self._inputs, lo, hi, *self._light, rays.origins.reshape(-1),
+                                  rays.directions.reshape(-1), rays.tfar.view(np.uint32), ray_pixel, self.vis))
+        if r < 0:
+            raise ParameterError(f"surface point of pixel {-1 - r} or its normal is not finite "
+                                 "(G-buffer position / geometric_normal)")
+        return r
+
+    def scatter(self, blocked: np.ndarray, ray_pixel: np.ndarray) -> None:
+        """Embree's verdicts on the rays of :meth:`rays` into vis (:func:`hard_block_visibility`)."""
+        hard_block_visibility(blocked, ray_pixel, self.vis)
+
+
 def hard_block_rays(L: LightSampling, points: np.ndarray, normals: np.ndarray, mask: np.ndarray, lo: int, hi: int,
                     offset: float, rays: RayBuffers, ray_pixel: np.ndarray, vis: np.ndarray) -> int:
-    """The hard reference's rays of G-buffer pixels ``lo:hi`` (one to the light centre per
-    covered pixel) into ``rays``, and the visibility of the pixels that need no tracing.
-
-    points, normals: the G-buffer's (H*W, 3) float32/float64 world-space position and
-    geometric normal; mask: (H*W,) bool coverage; vis: (H*W,) float32, receives 1 off the
-    mask or at the ray origin and 0 behind the surface for pixels lo:hi (a traced pixel's
-    value is set by :func:`hard_block_visibility` from Embree's verdict); ray_pixel: (R,)
-    int32, the pixel of each ray. ``rays`` and ``ray_pixel`` hold at least ``hi - lo`` rays.
-    Returns the number of rays written; ParameterError if a covered point or normal of the
-    range is not finite. The rays are bit for bit those of :func:`generate_rays`.
-    """
-    lo, hi = int(lo), int(hi)
-    size = mask.shape[0] if mask.ndim == 1 else -1
-    if mask.dtype != np.bool_ or size < 0 or vis.dtype != np.float32 or vis.shape != (size,):
-        raise ParameterError(f"mask and vis must be flat bool and float32 arrays of one size, got {mask.dtype} "
-                             f"{mask.shape} and {vis.dtype} {vis.shape}")
-    if points.shape != (size, 3) or normals.shape != points.shape or points.dtype != normals.dtype \
-            or points.dtype not in (np.float32, np.float64):
-        raise ParameterError(f"points and normals must be float ({size}, 3) arrays, got {points.dtype} {points.shape} "
-                             f"and {normals.dtype} {normals.shape}")
-    if not 0 <= lo <= hi <= size:
-        raise ParameterError(f"range {lo}:{hi} outside the {size} pixels")
-    if rays.origins.shape[0] < hi - lo or ray_pixel.dtype != np.int32 or ray_pixel.shape[0] < hi - lo:
-        raise ParameterError(f"ray buffers ({rays.origins.shape[0]} rays, ray_pixel {ray_pixel.dtype} "
-                             f"{ray_pixel.shape}) do not hold the {hi - lo} pixels' rays")
-    if L.soft:
-        raise ParameterError("hard_block_rays traces the hard reference (one sample per pixel)")
-    r = int(_hard_block_kernel(L, points, normals, mask, lo, hi, float(offset), rays.origins, rays.directions,
-                               rays.tfar, ray_pixel, vis))
-    if r < 0:
-        raise ParameterError(f"surface point of pixel {-1 - r} or its normal is not finite "
-                             "(G-buffer position / geometric_normal)")
-    return r
+    """The hard reference's rays of G-buffer pixels ``lo:hi`` into ``rays`` and ``ray_pixel``,
+    and the visibility of the pixels that need no tracing into ``vis``: one block of
+    :class:`HardBlocks` (its arguments, and :meth:`HardBlocks.rays`'s)."""
+    return HardBlocks(L, points, normals, mask, offset, vis).rays(lo, hi, rays, ray_pixel)
 
 
 def hard_block_visibility(blocked: np.ndarray, ray_pixel: np.ndarray, vis: np.ndarray) -> None:
