@@ -202,13 +202,15 @@ def test_occluded_rays_match_occluded_on_staged_rays():
     np.testing.assert_array_equal(caster.occluded_rays(o32, d32, tf), want)
     np.testing.assert_array_equal(caster.occluded_rays(o32, d32, tf, threaded=True), want)
     assert want.any() and not want.all()
-    # tfar is inclusive (occluded's strict bound is one ulp below) and negative tfar reports occluded.
+    # tfar is inclusive (occluded's strict bound is one ulp below). A negative tfar is not
+    # tested: Embree leaves it undefined (True on an AVX-512 Xeon, False on an AVX2 EPYC) and
+    # the ray generator never makes one.
     tri = np.array([[[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 1.0, 0.0]]])
     c = RayCaster(tri)
     o1 = np.tile(np.float32([0, 0, 1]), (3, 1))
     d1 = np.tile(np.float32([0, 0, -1]), (3, 1))
-    got = c.occluded_rays(o1, d1, np.float32([1.0, np.nextafter(np.float32(1), np.float32(0)), -1.0]))
-    np.testing.assert_array_equal(got, [True, False, True])
+    got = c.occluded_rays(o1, d1, np.float32([1.0, np.nextafter(np.float32(1), np.float32(0)), 0.5]))
+    np.testing.assert_array_equal(got, [True, False, False])
     assert RayCaster(np.zeros((0, 3, 3))).occluded_rays(o1, d1, np.ones(3, np.float32)).tolist() == [False] * 3
     assert c.occluded_rays(o1[:0], d1[:0], np.ones(0, np.float32)).shape == (0,)
 

@@ -248,8 +248,8 @@ class RayCaster:
         origins, directions : np.ndarray float32, shape (N, 3), C-contiguous
             Ray origins and *unit* directions, passed to Embree as they are.
         tfar : np.ndarray float32, shape (N,), C-contiguous
-            Inclusive ray extent (world units); a negative value gives True (Embree's
-            "already occluded"). :meth:`occluded`'s strict ``t < tmax`` is
+            Inclusive ray extent (world units), >= 0 (Embree leaves a negative one undefined:
+            its answer differs between CPUs). :meth:`occluded`'s strict ``t < tmax`` is
             ``tfar = nextafter(float32(tmax * |d|), 0)``.
         threaded : bool
             Split the rays over the caster's threads (else: the calling thread only,
