@@ -353,3 +353,17 @@ def test_a_failed_background_write_is_the_set_s_error_and_writes_nothing(tmp_pat
     with pytest.raises(OutputError, match=f"cannot write {out / 'b.npz'}: No space left on device"):
         _write_a_set(out, 2)
     assert not out.exists()  # the set created it, and removed it
+
+
+def test_the_program_exits_with_main_s_status_after_the_atexit_handlers(tmp_path):
+    code = ("import atexit, sys; atexit.register(lambda: print('atexit ran', flush=True)); "
+            "sys.argv = ['shadowlab', 'render', sys.argv[1], '--out', sys.argv[2]]; "
+            "from shadowlab.cli import run; print('before', end=''); run(); print('not reached')")
+    proc = subprocess.run([sys.executable, "-c", code, str(tmp_path / "missing.json"), str(tmp_path / "o")],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2
+    assert proc.stdout == "beforeatexit ran\n"
+    assert proc.stderr.startswith("shadowlab: error: ") and "missing.json" in proc.stderr
+    proc = subprocess.run([sys.executable, "-m", "shadowlab.cli", "--version"], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0 and proc.stdout.startswith("shadowlab ")

@@ -20,9 +20,12 @@ compiled and that it happens once (shadowlab.warmup.compile_notice).
 from __future__ import annotations
 
 import argparse
+import atexit
 import importlib
+import os
 import signal
 import sys
+import threading
 import warnings
 
 from ..vocab.constants import __version__
@@ -95,6 +98,29 @@ def main(argv=None) -> int:
             return 128 + signum
     _print_warnings(caught)
     return status
+
+
+def run() -> None:
+    """The ``shadowlab`` program (and ``python -m shadowlab.cli``): :func:`main` on sys.argv,
+    then the process exits with its status.
+
+    It exits without the interpreter's teardown: once Numba has loaded kernels, freeing its
+    modules and typing registries takes 0.3-0.4 s of CPU, a tenth of a warm ``shadowlab demo``.
+    The atexit handlers run first and stdout / stderr are flushed; every output set is
+    committed (written, fsynced, renamed) before main returns. While another Python thread
+    still runs, or when main raises (argparse's --help and usage errors, --debug tracebacks),
+    the exit is the usual one.
+    """
+    status = main()
+    if any(t is not threading.main_thread() and t.is_alive() and not t.daemon for t in threading.enumerate()):
+        sys.exit(status)
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed or broken pipe: the normal exit would not print either
+            pass
+    os._exit(status if isinstance(status, int) else 0)
 
 
 def _print_warnings(caught) -> None:

@@ -1,6 +1,4 @@
 """``python -m shadowlab.cli``: the same as the ``shadowlab`` command."""
-import sys
+from . import run
 
-from . import main
-
-sys.exit(main())
+run()
