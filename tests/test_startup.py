@@ -194,6 +194,16 @@ def test_each_command_is_registered_by_the_module_the_cli_imports_for_it():
         assert set(_subcommands(cli.build_parser(command))) == {c for c, m in cli.COMMANDS.items() if m == module}
     assert cli.command_of(["--debug", "demo", "--out", "x"]) == "demo"
     assert cli.command_of(["--version"]) is None and cli.command_of([]) is None
+    assert cli.command_of(["-h", "demo"]) is None and cli.command_of(["--he", "demo"]) is None
+    assert cli.command_of(["demo", "--help"]) == "demo"
+
+
+def test_the_top_level_help_lists_every_command_whatever_follows(capsys):
+    for argv in (["--help"], ["-h", "demo"], ["--debug", "--help", "demo"]):
+        with pytest.raises(SystemExit):
+            cli.main(argv)
+        out = capsys.readouterr().out
+        assert all(command in out for command in cli.COMMANDS), argv
 
 
 def test_the_demo_command_imports_only_what_a_render_needs():

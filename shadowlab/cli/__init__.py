@@ -69,8 +69,14 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 def command_of(argv) -> str | None:
     """The subcommand named in ``argv``: its first word that is not an option (the options
-    before a command, --debug, --version and --help, take no value)."""
-    return next((a for a in argv if not a.startswith("-")), None)
+    before a command, --debug, --version and --help, take no value); None when there is
+    none, or when the top-level --help comes first (it lists every command)."""
+    for arg in argv:
+        if arg == "-h" or (len(arg) > 2 and "--help".startswith(arg)):
+            return None
+        if not arg.startswith("-"):
+            return arg
+    return None
 
 
 def main(argv=None) -> int:
