@@ -264,7 +264,7 @@ def _tfar_bits(length):
 
 @njit(cache=True, nogil=True, error_model="numpy")
 def _hard_slot(p3, n3, j, centre, directional, offset, o3, d3, tf, status):
-    """Ray j of a run (see _hard_run) into its slot; (1 if traced else 0, origin finite)."""
+    """Ray j of a run of _hard_runs_kernel into its slot; (1 if traced else 0, origin finite)."""
     p = (np.float64(p3[3 * j]), np.float64(p3[3 * j + 1]), np.float64(p3[3 * j + 2]))
     nv = (np.float64(n3[3 * j]), np.float64(n3[3 * j + 1]), np.float64(n3[3 * j + 2]))
     o = (p[0] + offset * nv[0], p[1] + offset * nv[1], p[2] + offset * nv[2])
@@ -277,45 +277,19 @@ def _hard_slot(p3, n3, j, centre, directional, offset, o3, d3, tf, status):
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _hard_run(points, normals, a, m, r, centre, directional, offset, o32, d32, tf_bits, ray_pixel, status):
-    """The rays of the m covered pixels a..a+m-1 written at ray slots r..r+m-1 whatever their
-    status (into ``status[:m]``): points, normals and the ray buffers flat ((3 x pixels) and
-    (3 x rays,)), sliced here so that every access has unit stride, no gather and no branch
-    (one loop per light model, the model a constant in each): LLVM vectorises the loops,
-    interleaved loads and stores included. Returns (traced rays, finite): a non-finite point
-    or normal makes the origin, so the sum of its coordinates, non-finite (one test per ray
-    instead of six; the converse, finite inputs overflowing in float64, only sends the caller
-    to its exact test)."""
-    p3, n3 = points[3 * a:3 * (a + m)], normals[3 * a:3 * (a + m)]
-    o3, d3, tf, rp = o32[3 * r:3 * (r + m)], d32[3 * r:3 * (r + m)], tf_bits[r:r + m], ray_pixel[r:r + m]
-    finite = True
-    traced = 0
-    if directional:
-        for j in range(m):
-            t, f = _hard_slot(p3, n3, j, centre, True, offset, o3, d3, tf, status)
-            traced += t
-            finite &= f
-    else:
-        for j in range(m):
-            t, f = _hard_slot(p3, n3, j, centre, False, offset, o3, d3, tf, status)
-            traced += t
-            finite &= f
-    for j in range(m):
-        rp[j] = np.int32(a + j)
-    return traced, finite
-
-
-@njit(cache=True, nogil=True, error_model="numpy")
 def _hard_runs_kernel(points, normals, mask, words, lo, hi, centre, directional, offset, o32, d32, tf_bits, ray_pixel,
                       vis):
-    """The hard reference of the G-buffer pixels lo..hi in one pass over them: runs of
-    uncovered pixels get vis = 1 (eight at a time where a word of the mask is clear), runs
-    of up to _HARD_RUN covered ones (eight at a time where a word is all covered) go
-    through :func:`_hard_run`, whose rays are already in place when all are traced (the
-    usual case); otherwise each untraced pixel gets vis (0 behind the surface, 1 at the
-    origin) and its slot the run's last traced ray, so the traced rays are the first ones. Returns the rays written, or -1 - pixel for a
-    non-finite covered point or normal. ``words``: the mask's first 8 x len(words) bytes
-    as uint64."""
+    """The hard reference of the G-buffer pixels lo..hi in one pass over them (points,
+    normals and the ray buffers flat: (3 x pixels,) and (3 x rays,)): runs of uncovered
+    pixels get vis = 1 (eight at a time where a word of the mask is clear); each run of up
+    to _HARD_RUN covered ones (eight at a time where a word is all covered) has its rays
+    written in place, which is all when they are all traced (the usual case); otherwise
+    each untraced pixel gets vis (0 behind the surface, 1 at the origin) and its slot the
+    run's last traced ray, so that the traced rays come first. A non-finite point or normal
+    makes the origin, so the sum of its coordinates, non-finite (one test per ray instead
+    of six); a run so flagged is checked input by input (finite inputs overflowing in
+    float64 pass). Returns the rays written, or -1 - pixel for a non-finite covered point
+    or normal. ``words``: the mask's first 8 x len(words) bytes as uint64."""
     status = np.empty(_HARD_RUN, np.int8)
     r = 0
     i = lo
@@ -335,8 +309,28 @@ def _hard_runs_kernel(points, normals, mask, words, lo, hi, centre, directional,
         m = i - a
         if m == 0:
             break
-        traced, finite = _hard_run(points, normals, a, m, r, centre, directional, offset, o32, d32, tf_bits,
-                                   ray_pixel, status)
+        # The run's rays at slots r..r+m-1 whatever their status: flat arrays sliced so that
+        # every access has unit stride, no gather and no branch (one loop per light model, the
+        # model a constant in each): LLVM vectorises the loops, interleaved loads and stores
+        # included. (Written here, not in a function of their own: Numba optimises a callee's
+        # code again in each caller, and these loops are most of the kernel's compile time.)
+        p3, n3 = points[3 * a:3 * i], normals[3 * a:3 * i]
+        o3, d3, tf = o32[3 * r:3 * (r + m)], d32[3 * r:3 * (r + m)], tf_bits[r:r + m]
+        finite = True
+        traced = 0
+        if directional:
+            for j in range(m):
+                t, f = _hard_slot(p3, n3, j, centre, True, offset, o3, d3, tf, status)
+                traced += t
+                finite &= f
+        else:
+            for j in range(m):
+                t, f = _hard_slot(p3, n3, j, centre, False, offset, o3, d3, tf, status)
+                traced += t
+                finite &= f
+        rp = ray_pixel[r:r + m]
+        for j in range(m):
+            rp[j] = np.int32(a + j)
         if not finite:
             for q in range(a, i):
                 if not _finite((points[3 * q], points[3 * q + 1], points[3 * q + 2]),
