@@ -36,7 +36,17 @@ class PcssSettings(NamedTuple):
     rotation: int
 
 
-@njit(cache=True)
+# Compile time (issue 15): the parallel kernel is a thin shell over a per-row function (the
+# parfor passes then type and lower one call, not the row's body, and the engine's helpers are
+# compiled for one row type, int64); the device functions below are compiled only as parts of
+# the kernel: without the CPython and C wrappers (never call one from Python: that crashes) and,
+# the row, without reference counting (``_nrt=False``: it neither allocates nor keeps an array,
+# and its inlined helpers' record arguments would otherwise be counted per pixel).
+_device = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+_device_arrays = njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+
+
+@_device_arrays
 def _stored(depth_map, light, r, u, v, linear, address):
     """The stored depth at map position (u, v): the nearest texel's, or the 2 x 2 bilinear one."""
     if not linear:
@@ -50,7 +60,7 @@ def _stored(depth_map, light, r, u, v, linear, address):
     return acc
 
 
-@njit(cache=True)
+@_device
 def _getrand_angle(light, r):
     """Babylon's pi getRand(vPositionFromLight.xy): the receiver's light clip-space x, y (not
     divided by w), fract(sin(12.9898 x + 78.233 y) 43758.5453) pi, in float64."""
@@ -64,48 +74,54 @@ def _getrand_angle(light, r):
 
 @njit(cache=True, parallel=True)
 def _pcss_kernel(surf, light, depth_map, taps, search, s, p, out):
-    """Visibility of every pixel under the engine filter ``s`` with PCSS ``p`` into ``out``."""
-    height, width = surf.mask.shape
+    """Visibility of every pixel under the engine filter ``s`` with PCSS ``p`` into ``out``
+    (rows in parallel, :func:`_pcss_row`; the row index cast to int64: one row signature)."""
     total = 0.0
     for k in range(taps.shape[0]):
         total += taps[k, 2]
-    for row in prange(height):
-        for col in range(width):
-            r = _offset_receiver(surf, light, row, col, s)
-            if not r.inside:
-                out[row, col] = 1.0
-                continue
-            bias = engine_bias(light, r, s)
-            d = r.depth - bias
-            blockers, count = 0.0, 0
-            for k in range(search.shape[0]):
-                z = _stored(depth_map, light, r, r.u + search[k, 0] * p.light_size,
-                            r.v + search[k, 1] * p.light_size, p.search_linear, s.address)
-                if z < d:
-                    blockers += z
-                    count += 1
-            if count == 0:
-                out[row, col] = 1.0  # no blocker found: lit
-                continue
-            gap = d - blockers / count
-            radius = (gap + p.penumbra_offset) * p.light_size
-            cr, sr = 1.0, 0.0
-            if p.rotation == ROTATE_IGN:  # Godot's mat2(vec2(c, -s), vec2(s, c)): turns by -a
-                angle = _ign_angle(col, row)
-                cr, sr = math.cos(angle), math.sin(angle)
-            elif p.rotation == ROTATE_GETRAND:  # Babylon's (x c - y s, y c + x s) with y up = this with v down
-                angle = _getrand_angle(light, r)
-                cr, sr = math.cos(angle), math.sin(angle)
-            acc = 0.0
-            for k in range(taps.shape[0]):
-                if taps[k, 2] != 0.0:
-                    du = (cr * taps[k, 0] + sr * taps[k, 1]) * radius
-                    dv = (cr * taps[k, 1] - sr * taps[k, 0]) * radius
-                    acc += taps[k, 2] * _tap(depth_map, light, r, r.u + du, r.v + dv, bias, s)
-            vis = acc / total
-            if p.blocker_falloff:
-                vis = vis + (1.0 - vis) * gap
-            out[row, col] = min(max(vis, 0.0), 1.0)
+    for row in prange(out.shape[0]):
+        _pcss_row(surf, light, depth_map, taps, search, total, s, p, np.int64(row), out)
+
+
+@_device_arrays
+def _pcss_row(surf, light, depth_map, taps, search, total, s, p, row, out):
+    """Row ``row`` of :func:`_pcss_kernel`; ``total``: the sum of the taps' weights."""
+    for col in range(out.shape[1]):
+        r = _offset_receiver(surf, light, row, col, s)
+        if not r.inside:
+            out[row, col] = 1.0
+            continue
+        bias = engine_bias(light, r, s)
+        d = r.depth - bias
+        blockers, count = 0.0, 0
+        for k in range(search.shape[0]):
+            z = _stored(depth_map, light, r, r.u + search[k, 0] * p.light_size,
+                        r.v + search[k, 1] * p.light_size, p.search_linear, s.address)
+            if z < d:
+                blockers += z
+                count += 1
+        if count == 0:
+            out[row, col] = 1.0  # no blocker found: lit
+            continue
+        gap = d - blockers / count
+        radius = (gap + p.penumbra_offset) * p.light_size
+        cr, sr = 1.0, 0.0
+        if p.rotation == ROTATE_IGN:  # Godot's mat2(vec2(c, -s), vec2(s, c)): turns by -a
+            angle = _ign_angle(col, row)
+            cr, sr = math.cos(angle), math.sin(angle)
+        elif p.rotation == ROTATE_GETRAND:  # Babylon's (x c - y s, y c + x s) with y up = this with v down
+            angle = _getrand_angle(light, r)
+            cr, sr = math.cos(angle), math.sin(angle)
+        acc = 0.0
+        for k in range(taps.shape[0]):
+            if taps[k, 2] != 0.0:
+                du = (cr * taps[k, 0] + sr * taps[k, 1]) * radius
+                dv = (cr * taps[k, 1] - sr * taps[k, 0]) * radius
+                acc += taps[k, 2] * _tap(depth_map, light, r, r.u + du, r.v + dv, bias, s)
+        vis = acc / total
+        if p.blocker_falloff:
+            vis = vis + (1.0 - vis) * gap
+        out[row, col] = min(max(vis, 0.0), 1.0)
 
 
 def pcss_settings(flt, resolution: int) -> PcssSettings:

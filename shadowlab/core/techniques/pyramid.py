@@ -35,7 +35,7 @@ class DepthPyramid(NamedTuple):
     side: np.ndarray
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _max_keeping_nan(hi, z):
     """max(hi, z), NaN as soon as either is NaN."""
     if hi != hi:
