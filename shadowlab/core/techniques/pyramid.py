@@ -18,7 +18,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 #: Cells per axis a region query reads at most (the level is the finest with this few).
 QUERY_CELLS = 4
@@ -43,24 +43,48 @@ def _max_keeping_nan(hi, z):
     return z if z != z or z > hi else hi
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _reduce_level(src_low, src_high, src_start, src_side, dst_low, dst_high, dst_start, dst_side, faces):
-    """One level from the one below (flat arrays; the level below is the map when it is level 0)."""
-    for fi in prange(faces * dst_side):
-        f, i = fi // dst_side, fi % dst_side
-        r0, r1 = 2 * i, min(2 * i + 2, src_side)
-        for j in range(dst_side):
-            c0, c1 = 2 * j, min(2 * j + 2, src_side)
-            lo, hi = np.float32(np.inf), np.float32(-np.inf)
-            for r in range(r0, r1):
-                base = src_start + (f * src_side + r) * src_side
-                for c in range(c0, c1):
-                    a = src_low[base + c]
-                    if a < lo:  # NaN ignored
-                        lo = a
-                    hi = _max_keeping_nan(hi, src_high[base + c])
-            k = dst_start + (f * dst_side + i) * dst_side + j
-            dst_low[k], dst_high[k] = lo, hi
+    """One level from the one below (flat arrays; the level below is the map when it is level 0).
+
+    Serial, a cell's 2 x 2 texels unrolled (in the order (r, c), (r, c + 1), (r + 1, c),
+    (r + 1, c + 1), so ties and NaNs resolve as in a loop over them): a 4096^2 map in 33 ms,
+    where a parallel loop over the cell rows took 63 ms on 1 thread and 148 ms on 2 (a
+    parallel launch per level, on a loaded 2-core machine) and a second more to compile."""
+    inf = np.float32(np.inf)
+    full = src_side // 2  # cells with two columns (and, below the last row pair, two rows)
+    for f in range(faces):
+        for i in range(dst_side):
+            top = src_start + (f * src_side + 2 * i) * src_side
+            bottom = top + src_side if 2 * i + 1 < src_side else -1
+            k0 = dst_start + (f * dst_side + i) * dst_side
+            if bottom >= 0:
+                for j in range(full):
+                    c = 2 * j
+                    lo = _min_ignoring_nan(_min_ignoring_nan(_min_ignoring_nan(_min_ignoring_nan(
+                        inf, src_low[top + c]), src_low[top + c + 1]), src_low[bottom + c]), src_low[bottom + c + 1])
+                    hi = _max_keeping_nan(_max_keeping_nan(_max_keeping_nan(_max_keeping_nan(
+                        -inf, src_high[top + c]), src_high[top + c + 1]), src_high[bottom + c]),
+                        src_high[bottom + c + 1])
+                    dst_low[k0 + j], dst_high[k0 + j] = lo, hi
+            else:
+                for j in range(full):
+                    c = 2 * j
+                    dst_low[k0 + j] = _min_ignoring_nan(_min_ignoring_nan(inf, src_low[top + c]), src_low[top + c + 1])
+                    dst_high[k0 + j] = _max_keeping_nan(_max_keeping_nan(-inf, src_high[top + c]),
+                                                        src_high[top + c + 1])
+            if full < dst_side:  # an odd side: the last cell has one column
+                c = 2 * full
+                lo, hi = _min_ignoring_nan(inf, src_low[top + c]), _max_keeping_nan(-inf, src_high[top + c])
+                if bottom >= 0:
+                    lo, hi = _min_ignoring_nan(lo, src_low[bottom + c]), _max_keeping_nan(hi, src_high[bottom + c])
+                dst_low[k0 + full], dst_high[k0 + full] = lo, hi
+
+
+@njit(cache=True)
+def _min_ignoring_nan(lo, a):
+    """min(lo, a), a NaN ``a`` ignored (``lo`` is never NaN)."""
+    return a if a < lo else lo
 
 
 def depth_pyramid(depth_map: np.ndarray) -> DepthPyramid:
