@@ -14,8 +14,11 @@ from numba import njit, prange
 
 from ..lightspace import light_space, locate_texel
 from .receiver import bilinear_blend, bilinear_footprint, footprint_corner, footprint_on_face, receiver_at, surfaces
+from .rows import cold_function, row_function
 
 VSM, ESM = 0, 1
+# Channel indices as int64, not literals (a literal argument compiles its own specialisation).
+CHANNEL_0, CHANNEL_1, CHANNEL_2, CHANNEL_3 = (np.int64(c) for c in range(4))
 
 
 class FilterableSettings(NamedTuple):
@@ -28,31 +31,38 @@ class FilterableSettings(NamedTuple):
     exponent: float
 
 
+@row_function
+def _blur_line(src, dst, weights, axis, fi):
+    """Row ``fi % n`` of face ``fi // n`` (``fi`` int64) of :func:`_blur_axis`."""
+    n = src.shape[1]
+    f, i = fi // n, fi % n
+    half = weights.shape[0] // 2
+    if axis == 2:
+        for j in range(n):
+            acc = 0.0
+            for k in range(weights.shape[0]):
+                acc += weights[k] * src[f, i, min(max(j + k - half, 0), n - 1)]
+            dst[f, i, j] = acc
+    else:
+        for j in range(n):
+            dst[f, i, j] = 0.0
+        for k in range(weights.shape[0]):
+            o = min(max(i + k - half, 0), n - 1)
+            w = weights[k]
+            for j in range(n):
+                dst[f, i, j] += w * src[f, o, j]
+
+
 @njit(cache=True, parallel=True)
 def _blur_axis(src, dst, weights, axis):
     """Separable 1D filter of every face along ``axis`` (2 = columns, 1 = rows), edge-clamped.
 
     Both passes walk memory contiguously: along a row for axis 2; for axis 1, whole source
-    rows are weighted into each destination row.
+    rows are weighted into each destination row. A thin parallel shell over :func:`_blur_line`
+    (shadowlab.core.techniques.rows).
     """
-    faces, n, _ = src.shape
-    half = weights.shape[0] // 2
-    for fi in prange(faces * n):
-        f, i = fi // n, fi % n
-        if axis == 2:
-            for j in range(n):
-                acc = 0.0
-                for k in range(weights.shape[0]):
-                    acc += weights[k] * src[f, i, min(max(j + k - half, 0), n - 1)]
-                dst[f, i, j] = acc
-        else:
-            for j in range(n):
-                dst[f, i, j] = 0.0
-            for k in range(weights.shape[0]):
-                o = min(max(i + k - half, 0), n - 1)
-                w = weights[k]
-                for j in range(n):
-                    dst[f, i, j] += w * src[f, o, j]
+    for fi in prange(src.shape[0] * src.shape[1]):
+        _blur_line(src, dst, weights, axis, np.int64(fi))
 
 
 def prefilter(maps: np.ndarray, width: int, shape: str) -> np.ndarray:
@@ -76,7 +86,7 @@ def normalized_depth(sm) -> np.ndarray:
     return np.where(np.isfinite(z), np.clip(z, 0.0, 1.0), 1.0)
 
 
-@njit(cache=True)
+@cold_function
 def _bilinear_across_faces(maps, light, face, iu, iv, fu, fv, channel):
     """Bilinear fetch of a footprint that leaves the face: edge-clamped off a spot/directional
     map, continued on the neighbouring face of a cube map."""
@@ -96,7 +106,7 @@ def _bilinear_across_faces(maps, light, face, iu, iv, fu, fv, channel):
 
 @njit(cache=True, inline="always")
 def _bilinear(maps, light, face, u, v, channel):
-    """Bilinear fetch of channel ``channel`` of (C, F, R, R) maps at map position (u, v)."""
+    """Bilinear fetch of channel ``channel`` (int64) of (C, F, R, R) maps at map position (u, v)."""
     iu, iv, fu, fv = bilinear_footprint(u, v)
     if footprint_on_face(iu, iv, light.resolution):
         c0, r0 = int(iu), int(iv)
@@ -109,33 +119,41 @@ def _bilinear(maps, light, face, u, v, channel):
 bilinear_fetch = _bilinear
 
 
+@row_function
+def _filterable_row(surf, light, maps, settings, row, out):
+    """VSM or ESM visibility of pixel row ``row`` (int64) into ``out[row]``."""
+    width = surf.mask.shape[1]
+    near, far = light.near, light.far
+    for col in range(width):
+        r = receiver_at(surf, light, row, col, 0.0)
+        if not r.inside:
+            out[row, col] = 1.0
+            continue
+        t = min(max((r.linear - near) / (far - near), 0.0), 1.0)
+        if settings.method == VSM:
+            mean = _bilinear(maps, light, r.face, r.u, r.v, CHANNEL_0)
+            second = _bilinear(maps, light, r.face, r.u, r.v, CHANNEL_1)
+            if t <= mean:
+                vis = 1.0
+            else:
+                variance = max(second - mean * mean, settings.min_variance)
+                delta = t - mean
+                p = variance / (variance + delta * delta)
+                vis = min(max((p - settings.bleed) / (1.0 - settings.bleed), 0.0), 1.0)
+        else:
+            # The map stores exp(c * (z_occ - 1)); vis = exp(c (z_occ - t)) clamped to 1.
+            e = _bilinear(maps, light, r.face, r.u, r.v, CHANNEL_0)
+            vis = min(e * math.exp(settings.exponent * (1.0 - t)), 1.0)
+        out[row, col] = vis
+
+
 @njit(cache=True, parallel=True)
 def _filterable_kernel(surf, light, maps, settings, out):
-    """VSM or ESM visibility of every pixel from the prefiltered (C, F, R, R) ``maps``."""
-    height, width = surf.mask.shape
-    near, far = light.near, light.far
-    for row in prange(height):
-        for col in range(width):
-            r = receiver_at(surf, light, row, col, 0.0)
-            if not r.inside:
-                out[row, col] = 1.0
-                continue
-            t = min(max((r.linear - near) / (far - near), 0.0), 1.0)
-            if settings.method == VSM:
-                mean = _bilinear(maps, light, r.face, r.u, r.v, 0)
-                second = _bilinear(maps, light, r.face, r.u, r.v, 1)
-                if t <= mean:
-                    vis = 1.0
-                else:
-                    variance = max(second - mean * mean, settings.min_variance)
-                    delta = t - mean
-                    p = variance / (variance + delta * delta)
-                    vis = min(max((p - settings.bleed) / (1.0 - settings.bleed), 0.0), 1.0)
-            else:
-                # The map stores exp(c * (z_occ - 1)); vis = exp(c (z_occ - t)) clamped to 1.
-                e = _bilinear(maps, light, r.face, r.u, r.v, 0)
-                vis = min(e * math.exp(settings.exponent * (1.0 - t)), 1.0)
-            out[row, col] = vis
+    """VSM or ESM visibility of every pixel from the prefiltered (C, F, R, R) ``maps``.
+
+    A thin parallel shell over :func:`_filterable_row` (shadowlab.core.techniques.rows)."""
+    for row in prange(surf.mask.shape[0]):
+        _filterable_row(surf, light, maps, settings, np.int64(row), out)
 
 
 def filterable_visibility(gb, sm, maps, settings: FilterableSettings) -> np.ndarray:

@@ -30,8 +30,9 @@ from numba import njit, prange
 
 from ...vocab.errors import ParameterError
 from ..lightspace import light_space
-from .filterable import bilinear_fetch, normalized_depth, prefilter
+from .filterable import CHANNEL_0, CHANNEL_1, CHANNEL_2, CHANNEL_3, bilinear_fetch, normalized_depth, prefilter
 from .receiver import receiver_at, surfaces
+from .rows import row_function
 
 EVSM2, EVSM4, MSM = 0, 1, 2
 # Peters & Klein's bias target on [-1, 1]: moments (0, 0.63, 0, 0.63) of a symmetric
@@ -154,40 +155,47 @@ def msm_intensity(b1, b2, b3, b4, xf, moment_bias, hausdorff):
     return min(max(g, 0.0), 1.0)
 
 
+@row_function
+def _moments_row(surf, light, maps, settings, row, out):
+    """EVSM or MSM visibility of pixel row ``row`` (int64) into ``out[row]``."""
+    width = surf.mask.shape[1]
+    near, far = light.near, light.far
+    for col in range(width):
+        r = receiver_at(surf, light, row, col, 0.0)
+        if not r.inside:
+            out[row, col] = 1.0
+            continue
+        t = min(max((r.linear - near) / (far - near), 0.0), 1.0)
+        if settings.method == MSM:
+            xf = 2.0 * (t - settings.depth_bias) - 1.0
+            g = msm_intensity(bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_0),
+                              bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_1),
+                              bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_2),
+                              bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_3),
+                              xf, settings.moment_bias, settings.hausdorff)
+            out[row, col] = 1.0 - g
+            continue
+        x = 2.0 * t - 1.0
+        e = math.exp(settings.positive * x)
+        slope = 2.0 * settings.positive * e  # de/dt
+        vis = chebyshev_upper_bound(bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_0),
+                                    bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_1), e,
+                                    settings.min_variance * slope * slope, settings.bleed)
+        if settings.method == EVSM4:
+            n = -math.exp(-settings.negative * x)
+            slope = -2.0 * settings.negative * n  # dn/dt > 0
+            vis = min(vis, chebyshev_upper_bound(bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_2),
+                                                 bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_3), n,
+                                                 settings.min_variance * slope * slope, settings.bleed))
+        out[row, col] = vis
+
+
 @njit(cache=True, parallel=True)
 def _moments_kernel(surf, light, maps, settings, out):
-    """EVSM or MSM visibility of every pixel from the prefiltered (C, F, R, R) ``maps``."""
-    height, width = surf.mask.shape
-    near, far = light.near, light.far
-    for row in prange(height):
-        for col in range(width):
-            r = receiver_at(surf, light, row, col, 0.0)
-            if not r.inside:
-                out[row, col] = 1.0
-                continue
-            t = min(max((r.linear - near) / (far - near), 0.0), 1.0)
-            if settings.method == MSM:
-                xf = 2.0 * (t - settings.depth_bias) - 1.0
-                g = msm_intensity(bilinear_fetch(maps, light, r.face, r.u, r.v, 0),
-                                  bilinear_fetch(maps, light, r.face, r.u, r.v, 1),
-                                  bilinear_fetch(maps, light, r.face, r.u, r.v, 2),
-                                  bilinear_fetch(maps, light, r.face, r.u, r.v, 3),
-                                  xf, settings.moment_bias, settings.hausdorff)
-                out[row, col] = 1.0 - g
-                continue
-            x = 2.0 * t - 1.0
-            e = math.exp(settings.positive * x)
-            slope = 2.0 * settings.positive * e  # de/dt
-            vis = chebyshev_upper_bound(bilinear_fetch(maps, light, r.face, r.u, r.v, 0),
-                                        bilinear_fetch(maps, light, r.face, r.u, r.v, 1), e,
-                                        settings.min_variance * slope * slope, settings.bleed)
-            if settings.method == EVSM4:
-                n = -math.exp(-settings.negative * x)
-                slope = -2.0 * settings.negative * n  # dn/dt > 0
-                vis = min(vis, chebyshev_upper_bound(bilinear_fetch(maps, light, r.face, r.u, r.v, 2),
-                                                     bilinear_fetch(maps, light, r.face, r.u, r.v, 3), n,
-                                                     settings.min_variance * slope * slope, settings.bleed))
-            out[row, col] = vis
+    """EVSM or MSM visibility of every pixel from the prefiltered (C, F, R, R) ``maps``: a thin
+    parallel shell over :func:`_moments_row` (shadowlab.core.techniques.rows)."""
+    for row in prange(surf.mask.shape[0]):
+        _moments_row(surf, light, maps, settings, np.int64(row), out)
 
 
 def moment_maps(sm, method: int, blur: int, filter: str, positive: float = 0.0, negative: float = 0.0) -> np.ndarray:
