@@ -11,24 +11,31 @@ from ...vocab.params import ShadowlabWarning
 from ..lightspace import light_space, locate_texel
 from ..depthformat import is_reversed
 from .receiver import depth_test, receiver_at, surfaces
+from .rows import row_function
+
+
+@row_function
+def _second_depth_row(surf, light, depth_map, second_map, midpoint, constant, reversed_z, row, out):
+    """Visibility of pixel row ``row`` (int64) into ``out[row]``, as :func:`_second_depth_kernel`."""
+    for col in range(surf.mask.shape[1]):
+        r = receiver_at(surf, light, row, col, 0.0)
+        if not r.inside:
+            out[row, col] = 1.0
+            continue
+        face, t_row, t_col, ok = locate_texel(light, r.face, r.u, r.v)
+        first = np.float64(depth_map[face, t_row, t_col])
+        second = np.float64(second_map[face, t_row, t_col])
+        threshold = 0.5 * (first + second) if midpoint else second
+        out[row, col] = 1.0 if depth_test(r.depth, constant, threshold, reversed_z) else 0.0
 
 
 @njit(cache=True, parallel=True)
 def _second_depth_kernel(surf, light, depth_map, second_map, midpoint, constant, reversed_z, out):
     """Visibility against (first + second) / 2 (``midpoint``) or the second depth, minus ``constant``
-    (the midpoint of reversed depths is the reversed midpoint: the same test, GL_GREATER)."""
-    height, width = surf.mask.shape
-    for row in prange(height):
-        for col in range(width):
-            r = receiver_at(surf, light, row, col, 0.0)
-            if not r.inside:
-                out[row, col] = 1.0
-                continue
-            face, t_row, t_col, ok = locate_texel(light, r.face, r.u, r.v)
-            first = np.float64(depth_map[face, t_row, t_col])
-            second = np.float64(second_map[face, t_row, t_col])
-            threshold = 0.5 * (first + second) if midpoint else second
-            out[row, col] = 1.0 if depth_test(r.depth, constant, threshold, reversed_z) else 0.0
+    (the midpoint of reversed depths is the reversed midpoint: the same test, GL_GREATER).
+    A thin parallel shell over :func:`_second_depth_row` (shadowlab.core.techniques.rows)."""
+    for row in prange(surf.mask.shape[0]):
+        _second_depth_row(surf, light, depth_map, second_map, midpoint, constant, reversed_z, np.int64(row), out)
 
 
 def second_depth(gb, sm, variant, constant_bias):
