@@ -28,12 +28,16 @@ from ...vocab.constants import DIRECTIONAL, ENGINE_ADDRESS_MODES, ENGINE_COMPARE
 from ...vocab.errors import ParameterError
 from ..lightspace import face_of_point, in_depth_range, light_space, project_in_face, receiver_depth_at_tap, resolve_texel
 from .receiver import Receiver, bilinear_footprint, light_direction, receiver_at, surfaces
+from .rows import device_function, row_function
 
 NEAREST, LINEAR, BILINEAR = (ENGINE_COMPARE_MODES.index(m) for m in ("nearest", "linear", "bilinear"))
 CLAMP, BORDER_LIT, BORDER_SHADOW, REPEAT = (ENGINE_ADDRESS_MODES.index(m)
                                             for m in ("clamp", "border_lit", "border_shadow", "repeat"))
 # The depth a border texel holds (GL's border colour): 1.0 is the far plane (lit), 0.0 the near.
 BORDER_DEPTH = {BORDER_LIT: 1.0, BORDER_SHADOW: 0.0}
+# use_plane of a cross-face tap: a typed bool (not the literal False, which would compile its own
+# specialisation of receiver_depth_at_tap; this one is the comparison kernel's, already cached).
+NO_PLANE = np.bool_(False)
 
 
 class EngineSettings(NamedTuple):
@@ -54,7 +58,7 @@ class EngineSettings(NamedTuple):
     rotate_ign: bool
 
 
-@njit(cache=True)
+@device_function
 def _ign_angle(col, row):
     """Angle (radians) of pixel (col, row): 2 pi interleaved gradient noise of its window
     position (col + 1/2, row + 1/2), row 0 at the top (Vulkan's gl_FragCoord), in float32 as
@@ -66,7 +70,7 @@ def _ign_angle(col, row):
     return float((outer - np.float32(math.floor(outer))) * np.float32(2.0 * math.pi))
 
 
-@njit(cache=True)
+@device_function
 def _offset_receiver(surf, light, row, col, s):
     """The receiver at (row, col) looked up from p + offset n: ``s.normal_offset`` world units,
     or texels (the texel's world size at p), times sin(theta) with ``s.offset_sin_theta``."""
@@ -89,7 +93,7 @@ def _offset_receiver(surf, light, row, col, s):
     return Receiver(inside, r.p, r.n, (qx, qy, qz), face, u, v, d, lin)
 
 
-@njit(cache=True, inline="always")
+@device_function
 def engine_bias(light, r, s):
     """The receiver's bias (window depth) under the filter's bias rule."""
     lx, ly, lz = light_direction(light, r.p)
@@ -105,7 +109,7 @@ def engine_bias(light, r, s):
     return total
 
 
-@njit(cache=True)
+@device_function
 def _fetch(depth_map, light, r, col, row, address):
     """(stored depth, receiver depth to compare with) of texel (col, row) of the receiver's face."""
     res = light.resolution
@@ -114,7 +118,7 @@ def _fetch(depth_map, light, r, col, row, address):
     if light.ltype == POINT:  # cube maps are seamless: the neighbouring face's texel
         cu, cv = col + 0.5, row + 0.5
         face, trow, tcol, ok = resolve_texel(light, r.face, cu, cv)
-        d = receiver_depth_at_tap(light, r.face, cu, cv, face, r.q, r.n, False, False)
+        d = receiver_depth_at_tap(light, r.face, cu, cv, face, r.q, r.n, NO_PLANE, False)
         if d != d:
             return 1.0, 0.0  # not comparable in that face: lit
         return depth_map[face, trow, tcol], d
@@ -125,7 +129,7 @@ def _fetch(depth_map, light, r, col, row, address):
     return 1.0 if address == BORDER_LIT else 0.0, r.depth
 
 
-@njit(cache=True)
+@device_function
 def _tap(depth_map, light, r, u, v, bias, s):
     """Visibility in [0, 1] of one tap at map position (u, v) (texels) under the compare mode."""
     if s.compare == NEAREST:
@@ -146,31 +150,37 @@ def _tap(depth_map, light, r, u, v, bias, s):
     return acc  # bilinear, or linear across cube faces (depths of two faces are not interpolated)
 
 
+@row_function
+def _engine_row(surf, light, depth_map, taps, s, total, row, out):
+    """Visibility of pixel row ``row`` (int64) into ``out[row]``; ``total`` is the taps' weight sum."""
+    for col in range(surf.mask.shape[1]):
+        r = _offset_receiver(surf, light, row, col, s)
+        if not r.inside:
+            out[row, col] = 1.0  # background or outside the light frustum: lit
+            continue
+        bias = engine_bias(light, r, s)
+        cr, sr = 1.0, 0.0
+        if s.rotate_ign:  # GLSL's mat2(vec2(c, -s), vec2(s, c)) times the tap (column-major)
+            angle = _ign_angle(col, row)
+            cr, sr = math.cos(angle), math.sin(angle)
+        acc = 0.0
+        for k in range(taps.shape[0]):
+            if taps[k, 2] != 0.0:
+                du = cr * taps[k, 0] + sr * taps[k, 1]
+                dv = cr * taps[k, 1] - sr * taps[k, 0]
+                acc += taps[k, 2] * _tap(depth_map, light, r, r.u + du, r.v + dv, bias, s)
+        out[row, col] = min(max(acc / total, 0.0), 1.0)
+
+
 @njit(cache=True, parallel=True)
 def _engine_kernel(surf, light, depth_map, taps, s, out):
-    """Visibility of every pixel under the engine filter ``s`` with ``taps`` (N, 3) into ``out``."""
-    height, width = surf.mask.shape
+    """Visibility of every pixel under the engine filter ``s`` with ``taps`` (N, 3) into ``out``:
+    a thin parallel shell over :func:`_engine_row` (shadowlab.core.techniques.rows)."""
     total = 0.0
     for k in range(taps.shape[0]):
         total += taps[k, 2]
-    for row in prange(height):
-        for col in range(width):
-            r = _offset_receiver(surf, light, row, col, s)
-            if not r.inside:
-                out[row, col] = 1.0  # background or outside the light frustum: lit
-                continue
-            bias = engine_bias(light, r, s)
-            cr, sr = 1.0, 0.0
-            if s.rotate_ign:  # GLSL's mat2(vec2(c, -s), vec2(s, c)) times the tap (column-major)
-                angle = _ign_angle(col, row)
-                cr, sr = math.cos(angle), math.sin(angle)
-            acc = 0.0
-            for k in range(taps.shape[0]):
-                if taps[k, 2] != 0.0:
-                    du = cr * taps[k, 0] + sr * taps[k, 1]
-                    dv = cr * taps[k, 1] - sr * taps[k, 0]
-                    acc += taps[k, 2] * _tap(depth_map, light, r, r.u + du, r.v + dv, bias, s)
-            out[row, col] = min(max(acc / total, 0.0), 1.0)
+    for row in prange(surf.mask.shape[0]):
+        _engine_row(surf, light, depth_map, taps, s, total, np.int64(row), out)
 
 
 def engine_settings(flt) -> EngineSettings:
