@@ -33,6 +33,8 @@ from .core.shading import shade
 from .core.techniques import visibility
 
 HELPER = "import sys; from shadowlab.compile_ahead import run_helper; run_helper(sys.stdin.buffer)"
+# Seconds to wait for the helper: far beyond any compile (a cold technique takes ~10 s).
+HELPER_TIMEOUT_S = 600
 # The helper's camera: tiny (its pixels are all background), the kernels' types are the same.
 CAMERA_SIDE = (8, 6)
 
@@ -63,8 +65,14 @@ def start(scene: Scene, technique, params: dict, faces: str = "both"):
 
 
 def finish(proc) -> None:
-    """Wait for the helper :func:`start` returned (None: nothing to wait for)."""
-    if proc is not None:
+    """Wait for the helper :func:`start` returned (None: nothing to wait for); one that has not
+    ended after HELPER_TIMEOUT_S is stopped (this process then compiles what it still needs)."""
+    if proc is None:
+        return
+    try:
+        proc.wait(timeout=HELPER_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
         proc.wait()
 
 
