@@ -1,6 +1,7 @@
 """Shadow visibility techniques: G-buffer + shadow map -> (H, W) float32 visibility, 1 = lit.
 
-One module per family, each a Numba kernel over the whole G-buffer (rows in parallel)
+One module per family, each a Numba kernel over ranges of G-buffer rows (run in parallel by
+``core.parallel.run_items``)
 beside a thin wrapper: ``comparison`` (hard, bias, pcf), ``second_depth``, ``pcss`` and
 ``filterable`` (vsm, esm), ``moments`` (evsm2, evsm4, msm); ``receiver`` holds the per-pixel steps they share. Kernels take
 three records (the G-buffer's ``Surfaces``, the light's ``LightSpace``, the technique's

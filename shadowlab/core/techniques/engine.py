@@ -22,10 +22,11 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ...vocab.constants import DIRECTIONAL, ENGINE_ADDRESS_MODES, ENGINE_COMPARE_MODES, POINT
 from ...vocab.errors import ParameterError
+from ..parallel import run_items
 from ..lightspace import face_of_point, in_depth_range, light_space, project_in_face, receiver_depth_at_tap, resolve_texel
 from .receiver import Receiver, bilinear_footprint, light_direction, receiver_at, surfaces
 from .rows import device_function, row_function
@@ -172,15 +173,15 @@ def _engine_row(surf, light, depth_map, taps, s, total, row, out):
         out[row, col] = min(max(acc / total, 0.0), 1.0)
 
 
-@njit(cache=True, parallel=True)
-def _engine_kernel(surf, light, depth_map, taps, s, out):
-    """Visibility of every pixel under the engine filter ``s`` with ``taps`` (N, 3) into ``out``:
-    a thin parallel shell over :func:`_engine_row` (shadowlab.core.techniques.rows)."""
+@njit(cache=True, nogil=True, _nrt=False)
+def _engine_kernel(surf, light, depth_map, taps, s, out, row_lo, row_hi):
+    """Visibility of rows [row_lo, row_hi) under the engine filter ``s`` with ``taps`` (N, 3) into
+    ``out``, by :func:`_engine_row` (shadowlab.core.techniques.rows)."""
     total = 0.0
     for k in range(taps.shape[0]):
         total += taps[k, 2]
-    for row in prange(surf.mask.shape[0]):
-        _engine_row(surf, light, depth_map, taps, s, total, np.int64(row), out)
+    for row in range(row_lo, row_hi):
+        _engine_row(surf, light, depth_map, taps, s, total, row, out)
 
 
 def engine_settings(flt) -> EngineSettings:
@@ -203,5 +204,5 @@ def engine_visibility(gb, sm, flt) -> np.ndarray:
             not taps[:, 2].sum() > 0 or np.any(taps[:, 2] < 0):
         raise ParameterError("engine filter taps must be an (N, 3) finite array of (du, dv, weight >= 0), weights > 0 in sum")
     out = np.empty(gb.mask.shape, dtype=np.float32)
-    _engine_kernel(surfaces(gb), light_space(sm), sm.depth, taps, engine_settings(flt), out)
+    run_items(_engine_kernel, out.shape[0], surfaces(gb), light_space(sm), sm.depth, taps, engine_settings(flt), out)
     return out

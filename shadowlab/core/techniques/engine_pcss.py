@@ -15,10 +15,11 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ...vocab.constants import DIRECTIONAL
 from ..lightspace import light_space
+from ..parallel import run_items
 from .engine import _fetch, _ign_angle, _offset_receiver, _tap, engine_bias, engine_settings
 from .receiver import bilinear_footprint, surfaces
 
@@ -36,9 +37,8 @@ class PcssSettings(NamedTuple):
     rotation: int
 
 
-# Compile time (issue 15): the parallel kernel is a thin shell over a per-row function (the
-# parfor passes then type and lower one call, not the row's body, and the engine's helpers are
-# compiled for one row type, int64); the device functions below are compiled only as parts of
+# Compile time (issue 15): the kernel is a loop over a range of rows (run on threads by
+# parallel.run_items) calling a per-row function; the device functions below are compiled only as parts of
 # the kernel: without the CPython and C wrappers (never call one from Python: that crashes) and,
 # the row, without reference counting (``_nrt=False``: it neither allocates nor keeps an array,
 # and its inlined helpers' record arguments would otherwise be counted per pixel).
@@ -72,15 +72,15 @@ def _getrand_angle(light, r):
     return (h - math.floor(h)) * 3.1415926
 
 
-@njit(cache=True, parallel=True)
-def _pcss_kernel(surf, light, depth_map, taps, search, s, p, out):
-    """Visibility of every pixel under the engine filter ``s`` with PCSS ``p`` into ``out``
-    (rows in parallel, :func:`_pcss_row`; the row index cast to int64: one row signature)."""
+@njit(cache=True, nogil=True, _nrt=False)
+def _pcss_kernel(surf, light, depth_map, taps, search, s, p, out, row_lo, row_hi):
+    """Visibility of rows [row_lo, row_hi) under the engine filter ``s`` with PCSS ``p`` into
+    ``out``, by :func:`_pcss_row`."""
     total = 0.0
     for k in range(taps.shape[0]):
         total += taps[k, 2]
-    for row in prange(out.shape[0]):
-        _pcss_row(surf, light, depth_map, taps, search, total, s, p, np.int64(row), out)
+    for row in range(row_lo, row_hi):
+        _pcss_row(surf, light, depth_map, taps, search, total, s, p, row, out)
 
 
 @_device_arrays
@@ -139,6 +139,6 @@ def pcss_visibility(gb, sm, flt) -> np.ndarray:
     taps = np.ascontiguousarray(flt.taps, dtype=np.float64)
     search = np.ascontiguousarray(flt.pcss.search, dtype=np.float64)
     out = np.empty(gb.mask.shape, dtype=np.float32)
-    _pcss_kernel(surfaces(gb), light_space(sm), sm.depth, taps, search, engine_settings(flt),
-                 pcss_settings(flt, sm.resolution), out)
+    run_items(_pcss_kernel, out.shape[0], surfaces(gb), light_space(sm), sm.depth, taps, search,
+              engine_settings(flt), pcss_settings(flt, sm.resolution), out)
     return out

@@ -10,9 +10,10 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..lightspace import light_space, locate_texel
+from ..parallel import run_items
 from .receiver import bilinear_blend, bilinear_footprint, footprint_corner, footprint_on_face, receiver_at, surfaces
 from .rows import cold_function, row_function
 
@@ -53,16 +54,16 @@ def _blur_line(src, dst, weights, axis, fi):
                 dst[f, i, j] += w * src[f, o, j]
 
 
-@njit(cache=True, parallel=True)
-def _blur_axis(src, dst, weights, axis):
-    """Separable 1D filter of every face along ``axis`` (2 = columns, 1 = rows), edge-clamped.
+@njit(cache=True, nogil=True, _nrt=False)
+def _blur_axis(src, dst, weights, axis, line_lo, line_hi):
+    """Separable 1D filter of lines [line_lo, line_hi) (line = face * R + row) of every face along
+    ``axis`` (2 = columns, 1 = rows), edge-clamped, by :func:`_blur_line`.
 
     Both passes walk memory contiguously: along a row for axis 2; for axis 1, whole source
-    rows are weighted into each destination row. A thin parallel shell over :func:`_blur_line`
-    (shadowlab.core.techniques.rows).
+    rows are weighted into each destination row.
     """
-    for fi in prange(src.shape[0] * src.shape[1]):
-        _blur_line(src, dst, weights, axis, np.int64(fi))
+    for fi in range(line_lo, line_hi):
+        _blur_line(src, dst, weights, axis, fi)
 
 
 def prefilter(maps: np.ndarray, width: int, shape: str) -> np.ndarray:
@@ -75,8 +76,9 @@ def prefilter(maps: np.ndarray, width: int, shape: str) -> np.ndarray:
     src = np.ascontiguousarray(maps, dtype=np.float64)
     tmp = np.empty_like(src)
     out = np.empty_like(src)
-    _blur_axis(src, tmp, weights, 2)
-    _blur_axis(tmp, out, weights, 1)
+    lines = src.shape[0] * src.shape[1]
+    run_items(_blur_axis, lines, src, tmp, weights, 2)
+    run_items(_blur_axis, lines, tmp, out, weights, 1)
     return out
 
 
@@ -147,19 +149,19 @@ def _filterable_row(surf, light, maps, settings, row, out):
         out[row, col] = vis
 
 
-@njit(cache=True, parallel=True)
-def _filterable_kernel(surf, light, maps, settings, out):
-    """VSM or ESM visibility of every pixel from the prefiltered (C, F, R, R) ``maps``.
-
-    A thin parallel shell over :func:`_filterable_row` (shadowlab.core.techniques.rows)."""
-    for row in prange(surf.mask.shape[0]):
-        _filterable_row(surf, light, maps, settings, np.int64(row), out)
+@njit(cache=True, nogil=True, _nrt=False)
+def _filterable_kernel(surf, light, maps, settings, out, row_lo, row_hi):
+    """VSM or ESM visibility of rows [row_lo, row_hi) from the prefiltered (C, F, R, R) ``maps``,
+    by :func:`_filterable_row` (shadowlab.core.techniques.rows)."""
+    for row in range(row_lo, row_hi):
+        _filterable_row(surf, light, maps, settings, row, out)
 
 
 def filterable_visibility(gb, sm, maps, settings: FilterableSettings) -> np.ndarray:
     """(H, W) float32 visibility from prefiltered (C, F, R, R) float64 ``maps``."""
     out = np.empty(gb.mask.shape, dtype=np.float32)
-    _filterable_kernel(surfaces(gb), light_space(sm), np.ascontiguousarray(maps), settings, out)
+    run_items(_filterable_kernel, out.shape[0], surfaces(gb), light_space(sm), np.ascontiguousarray(maps), settings,
+              out)
     return out
 
 

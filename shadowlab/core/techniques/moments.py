@@ -26,10 +26,11 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ...vocab.errors import ParameterError
 from ..lightspace import light_space
+from ..parallel import run_items
 from .filterable import CHANNEL_0, CHANNEL_1, CHANNEL_2, CHANNEL_3, bilinear_fetch, normalized_depth, prefilter
 from .receiver import receiver_at, surfaces
 from .rows import row_function
@@ -190,12 +191,12 @@ def _moments_row(surf, light, maps, settings, row, out):
         out[row, col] = vis
 
 
-@njit(cache=True, parallel=True)
-def _moments_kernel(surf, light, maps, settings, out):
-    """EVSM or MSM visibility of every pixel from the prefiltered (C, F, R, R) ``maps``: a thin
-    parallel shell over :func:`_moments_row` (shadowlab.core.techniques.rows)."""
-    for row in prange(surf.mask.shape[0]):
-        _moments_row(surf, light, maps, settings, np.int64(row), out)
+@njit(cache=True, nogil=True, _nrt=False)
+def _moments_kernel(surf, light, maps, settings, out, row_lo, row_hi):
+    """EVSM or MSM visibility of rows [row_lo, row_hi) from the prefiltered (C, F, R, R) ``maps``,
+    by :func:`_moments_row` (shadowlab.core.techniques.rows)."""
+    for row in range(row_lo, row_hi):
+        _moments_row(surf, light, maps, settings, row, out)
 
 
 def moment_maps(sm, method: int, blur: int, filter: str, positive: float = 0.0, negative: float = 0.0) -> np.ndarray:
@@ -222,7 +223,8 @@ def moment_visibility(gb, sm, maps: np.ndarray, settings: MomentSettings) -> np.
     if maps.ndim != 4 or maps.shape[0] != channels or maps.shape[1:] != sm.depth.shape:
         raise ParameterError(f"moment maps must be ({channels},) + {sm.depth.shape}, got {maps.shape}")
     out = np.empty(gb.mask.shape, dtype=np.float32)
-    _moments_kernel(surfaces(gb), light_space(sm), np.ascontiguousarray(maps, dtype=np.float64), settings, out)
+    run_items(_moments_kernel, out.shape[0], surfaces(gb), light_space(sm), np.ascontiguousarray(maps, dtype=np.float64),
+              settings, out)
     return out
 
 

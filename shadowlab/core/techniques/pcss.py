@@ -12,20 +12,21 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ...vocab.constants import DIRECTIONAL, POINT
 from ...vocab.patterns import grid_taps, pixel_hash, vogel_disk
 from ..lightspace import light_space, locate_texel, receiver_depth_at_tap
+from ..parallel import run_items
 from .pyramid import depth_pyramid, region_bounds
 from .receiver import (bilinear_blend, bilinear_footprint, footprint_corner, footprint_on_face, plane_gradient,
                        receiver_at, surfaces)
 
 
 # How the kernels are split (issue 15: the first use compiled for a minute). Numba re-translates
-# and re-types an inline="always" function at every call site, and the parfor passes type and
-# lower a parallel loop's body twice more; so each parallel kernel is a thin shell over a row
-# function, a square light's kernel is apart from a point light's (each compiles only its own
+# and re-types an inline="always" function at every call site; so each kernel is a loop over a
+# range of rows (run on threads by parallel.run_items) calling a row function, a square light's
+# kernel is apart from a point light's (each compiles only its own
 # taps), the steps every pixel takes are inlined into the row once each, and the rest are
 # device functions, compiled once and called (LLVM inlines the small ones into their loops).
 # A device function is compiled only as part of the kernels, without the CPython and C wrappers
@@ -418,26 +419,23 @@ def _own_texel(linear_map, light, r, settings):
     return 1.0
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _grid_kernel(surf, light, linear_map, pyramid, blocker_taps, filter_taps, axes, settings, out, cols, rows, terms_u,
-                 terms_v):
-    """PCSS visibility of every pixel into ``out`` under a square light (:func:`_grid_row`);
+                 terms_v, row_lo, row_hi):
+    """PCSS visibility of rows [row_lo, row_hi) into ``out`` under a square light (:func:`_grid_row`);
     ``cols``, ``rows`` (H, n) int64 and ``terms_u``, ``terms_v`` (H, 4, n) float64: each row's
-    scratch for the separable grids' per-column and per-row terms.
-
-    A thin parallel shell (the note at the top of the module). The row index is cast to int64 so
-    that the row function has one signature (the gufunc's index is uint64)."""
-    for row in prange(out.shape[0]):
-        _grid_row(surf, light, linear_map, pyramid, blocker_taps, filter_taps, axes, settings, np.int64(row), out,
+    scratch for the separable grids' per-column and per-row terms."""
+    for row in range(row_lo, row_hi):
+        _grid_row(surf, light, linear_map, pyramid, blocker_taps, filter_taps, axes, settings, row, out,
                   cols[row], rows[row], terms_u[row], terms_v[row])
 
 
-@njit(cache=True, parallel=True)
-def _disk_kernel(surf, light, linear_map, pyramid, blocker_taps, filter_taps, axes, settings, out):
+@njit(cache=True, nogil=True, _nrt=False)
+def _disk_kernel(surf, light, linear_map, pyramid, blocker_taps, filter_taps, axes, settings, out, row_lo, row_hi):
     """:func:`_grid_kernel` for a spherical (point) light's disks (:func:`_disk_row`): a
     kernel of its own, so that a square light's first use does not compile the disk's code."""
-    for row in prange(out.shape[0]):
-        _disk_row(surf, light, linear_map, pyramid, blocker_taps, filter_taps, axes, settings, np.int64(row), out)
+    for row in range(row_lo, row_hi):
+        _disk_row(surf, light, linear_map, pyramid, blocker_taps, filter_taps, axes, settings, row, out)
 
 
 @_device_arrays
@@ -540,12 +538,13 @@ def pcss(gb, sm, light_size, blocker_samples, filter_samples, search, search_rad
             n = int(round(math.sqrt(taps.shape[0])))
             axes[k, :n] = taps[:n, 0]
     if disk:
-        _disk_kernel(surfaces(gb), light, sm.linear_depth, pyramid, blocker_taps, filter_taps, axes, settings, out)
+        run_items(_disk_kernel, out.shape[0], surfaces(gb), light, sm.linear_depth, pyramid, blocker_taps, filter_taps,
+                  axes, settings, out)
     else:
         height = out.shape[0]
-        _grid_kernel(surfaces(gb), light, sm.linear_depth, pyramid, blocker_taps, filter_taps, axes, settings, out,
-                     np.empty((height, side), np.int64), np.empty((height, side), np.int64),
-                     np.empty((height, 4, side)), np.empty((height, 4, side)))
+        run_items(_grid_kernel, height, surfaces(gb), light, sm.linear_depth, pyramid, blocker_taps, filter_taps, axes,
+                  settings, out, np.empty((height, side), np.int64), np.empty((height, side), np.int64),
+                  np.empty((height, 4, side)), np.empty((height, 4, side)))
     return out
 
 

@@ -1,32 +1,35 @@
-"""How the technique kernels are compiled: a thin parallel shell over a per-row function,
-and per-pixel helpers typed once and inlined by LLVM.
+"""How the technique kernels are compiled: a kernel over a range of rows calling a per-row
+function, and per-pixel helpers typed once and inlined by LLVM.
 
 A kernel is written as ::
 
     @row_function
     def _something_row(..., row, out): ...          # the per-pixel work of one row
 
-    @njit(cache=True, parallel=True)
-    def _something_kernel(..., out):
-        for row in prange(height):
-            _something_row(..., np.int64(row), out)
+    @njit(cache=True, nogil=True, _nrt=False)
+    def _something_kernel(..., out, row_lo, row_hi):
+        for row in range(row_lo, row_hi):
+            _something_row(..., row, out)
 
-Why (measured on the vsm kernel; the numbers are in the commits that introduced this):
+and run over all rows by ``run_items(_something_kernel, height, ...)``
+(:mod:`shadowlab.core.parallel`: Python threads, Numba's thread count, a few ranges per
+thread taken in turn, so rows of unequal cost, such as a PCSS penumbra, balance).
 
-* Numba types a prange body twice (type inference, then again in the parfor lowering) and
-  runs the parfor passes over it; a body that is one call is cheap to type twice.
-* ``np.int64(row)``: the prange index is int64 while typing and uint64 inside the gufunc;
-  without the cast the row function compiles for both.
-* :data:`row_function` compiles without Numba's reference counting (``_nrt=False``). Inside a
-  parfor the arrays carry no reference count and the counting is optimised away; a separate
-  function cannot know that, and every array read out of a record (``surf.position``,
-  ``light.view_from_world``) in a per-pixel helper then costs an incref / decref call pair
-  per pixel (the vsm kernel ran 1.5-1.7x slower). So a row function must not allocate
-  (no ``np.empty``): its scratch comes from the caller.
+Why (measured on the vsm and pcss kernels; the numbers are in the commits that introduced this):
+
+* No ``parallel=True``: Numba types a prange body twice (type inference, then again in the
+  parfor lowering) and runs the parfor passes over it, 0.6-1.5 s of compile per kernel even
+  for a body that is one call. Its static schedule also gave each thread one contiguous half
+  of the image: a PCSS render whose penumbrae lie in one half gained nothing from a second thread.
+* :data:`row_function` compiles without Numba's reference counting (``_nrt=False``): every
+  array read out of a record (``surf.position``, ``light.view_from_world``) in a per-pixel
+  helper would otherwise cost an incref / decref call pair per pixel (the vsm kernel ran
+  1.5-1.7x slower). So a row function must not allocate (no ``np.empty``): its scratch comes
+  from the caller.
 * Row functions and helpers have no Python entry point (``no_cpython_wrapper``): only
   kernels call them, and unboxing records costs compile time. They use NumPy's error model
-  (no ZeroDivisionError checks), as Numba compiles a prange body; so the code they replace
-  behaves, and runs, as before.
+  (no ZeroDivisionError checks), as Numba compiled the prange body they came from; so the
+  code they replace behaves, and runs, as before.
 * :data:`device_function` is for per-pixel helpers that several kernels call (the engine
   lookup's receiver, bias and taps, shared with engine_pcss): compiled once per signature and
   cached, then inlined by LLVM (``forceinline``) where called, without reference counting.
@@ -44,7 +47,7 @@ from numba import njit
 _NO_WRAPPERS = dict(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 
 #: Decorator of a per-row function (cached, no reference counting: it must not allocate; no
-#: Python entry point; NumPy's error model, as the prange body it replaces had).
+#: Python entry point; NumPy's error model, as the prange body it came from had).
 row_function = njit(error_model="numpy", **_NO_WRAPPERS)
 
 #: Decorator of a per-pixel helper: typed once per signature and cached, inlined by LLVM.

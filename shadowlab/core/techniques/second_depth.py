@@ -5,10 +5,11 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ...vocab.params import ShadowlabWarning
 from ..lightspace import light_space, locate_texel
+from ..parallel import run_items
 from ..depthformat import is_reversed
 from .receiver import depth_test, receiver_at, surfaces
 from .rows import row_function
@@ -29,13 +30,13 @@ def _second_depth_row(surf, light, depth_map, second_map, midpoint, constant, re
         out[row, col] = 1.0 if depth_test(r.depth, constant, threshold, reversed_z) else 0.0
 
 
-@njit(cache=True, parallel=True)
-def _second_depth_kernel(surf, light, depth_map, second_map, midpoint, constant, reversed_z, out):
-    """Visibility against (first + second) / 2 (``midpoint``) or the second depth, minus ``constant``
-    (the midpoint of reversed depths is the reversed midpoint: the same test, GL_GREATER).
-    A thin parallel shell over :func:`_second_depth_row` (shadowlab.core.techniques.rows)."""
-    for row in prange(surf.mask.shape[0]):
-        _second_depth_row(surf, light, depth_map, second_map, midpoint, constant, reversed_z, np.int64(row), out)
+@njit(cache=True, nogil=True, _nrt=False)
+def _second_depth_kernel(surf, light, depth_map, second_map, midpoint, constant, reversed_z, out, row_lo, row_hi):
+    """Visibility of rows [row_lo, row_hi) against (first + second) / 2 (``midpoint``) or the second
+    depth, minus ``constant`` (the midpoint of reversed depths is the reversed midpoint: the same
+    test, GL_GREATER); :func:`_second_depth_row` per row (shadowlab.core.techniques.rows)."""
+    for row in range(row_lo, row_hi):
+        _second_depth_row(surf, light, depth_map, second_map, midpoint, constant, reversed_z, row, out)
 
 
 def second_depth(gb, sm, variant, constant_bias):
@@ -45,6 +46,6 @@ def second_depth(gb, sm, variant, constant_bias):
                       f"{'is' if len(sm.open_casters) == 1 else 'are'} not watertight: expect light leaks "
                       f"or acne on them", ShadowlabWarning, stacklevel=3)
     out = np.empty(gb.mask.shape, dtype=np.float32)
-    _second_depth_kernel(surfaces(gb), light_space(sm), sm.depth, sm.second_depth, variant == "midpoint",
-                         float(constant_bias), is_reversed(sm.depth_format), out)
+    run_items(_second_depth_kernel, out.shape[0], surfaces(gb), light_space(sm), sm.depth, sm.second_depth,
+              variant == "midpoint", float(constant_bias), is_reversed(sm.depth_format), out)
     return out
