@@ -142,6 +142,15 @@ def raster_with(tris=None, view=None, proj=None, width=8, height=8):
     return run
 
 
+def map_value(name, row, col, value):
+    """The tiny scene's map with one texel of map ``name`` set to ``value``, through "hard"."""
+    def run(t):
+        a = getattr(t[2], name).copy()
+        a[0, row, col] = value
+        return sl.visibility(t[1], dataclasses.replace(t[2], **{name: a}), "hard")
+    return run
+
+
 def open_casters_out_of_range(t):
     sm = dataclasses.replace(t[2], triangle_mesh_id=np.zeros(1, np.int32))  # 1 triangle, ids up to 13 in the map
     return sl.visibility(t[1], sm, "second_depth")
@@ -155,6 +164,9 @@ API_CASES = [
     ("mask vs position shape", 1, gb_with(mask=np.ones((24, 31), bool)), ParameterError, ["GBuffer.position", "(24, 31, 3)"]),
     ("normal list", 1, gb_with(geometric_normal=[[0, 1, 0]]), ParameterError, ["GBuffer.geometric_normal"]),
     ("NaN position on a covered pixel", 1, nan_position, ParameterError, ["row 12, col 16", "not finite"]),
+    ("NaN depth texel", 1, map_value("depth", 40, 7, np.nan), ParameterError, ["face 0, row 40", "[0, 1]"]),
+    ("second depth above 1", 1, map_value("second_depth", 63, 63, 1.5), ParameterError, ["face 0, row 63"]),
+    ("negative linear depth", 1, map_value("linear_depth", 0, 0, -1.0), ParameterError, ["face 0, row 0", ">= 0"]),
     ("depth float64", 1, sm_with(depth=np.ones((1, 64, 64))), ParameterError, ["ShadowMap.depth", "float32"]),
     ("depth two faces for a spot", 1, sm_with(depth=np.ones((2, 64, 64), np.float32)), ParameterError,
      ["ShadowMap.depth", "(1, R, R)"]),

@@ -32,6 +32,7 @@ from ..cascaded import CascadedShadowMap, cascade_visibility
 from ..depthformat import check_depth_format
 from ..engine_filter import as_engine_filter
 from ..memory import check_bytes
+from ..parallel import run_items
 from .comparison import bias, hard, pcf
 from .engine import engine_visibility
 from .engine_pcss import pcss_visibility
@@ -48,39 +49,43 @@ def _describe(a) -> str:
     return f"{a.dtype} {a.shape}" if isinstance(a, np.ndarray) else type(a).__name__
 
 
-# The two scans below run once per buffer (``_mark_checked``) and are memory bound: serial,
-# they compile in a fifth of the time a parallel kernel takes (a cold start's first render).
-@njit(cache=True)
-def _bad_columns(position, normal, mask, limit, out):
-    """Per row, the first covered column whose position or normal is not finite or beyond
-    ``limit`` (-1 if none), into ``out`` (H,): one pass."""
-    height, width = mask.shape
-    for row in range(height):
+# The two scans below run once per buffer (``_mark_checked``) and are memory bound: ranges of
+# rows on threads (parallel.run_items), each row first reduced without branches (so LLVM can
+# vectorise it), and searched for its first bad column only when it has one.
+@njit(cache=True, nogil=True)
+def _bad_columns(position, normal, mask, limit, out, row_lo, row_hi):
+    """For rows [row_lo, row_hi), the first covered column whose position or normal is not
+    finite or beyond ``limit`` (-1 if none), into ``out`` (H,)."""
+    width = mask.shape[1]
+    for row in range(row_lo, row_hi):
         out[row] = -1
+        bad = False
         for col in range(width):
-            if mask[row, col]:
+            ok = True
+            for k in range(3):
+                ok &= (abs(position[row, col, k]) <= limit) & (abs(normal[row, col, k]) <= limit)
+            bad |= mask[row, col] & (not ok)
+        if bad:
+            for col in range(width):
                 ok = True
                 for k in range(3):
-                    if not (abs(position[row, col, k]) <= limit and abs(normal[row, col, k]) <= limit):
-                        ok = False
-                if not ok:
+                    ok &= (abs(position[row, col, k]) <= limit) & (abs(normal[row, col, k]) <= limit)
+                if mask[row, col] and not ok:
                     out[row] = col
                     break
 
 
-@njit(cache=True)
-def _bad_map_rows(depth, second, linear, out):
-    """Per (face, row) of the maps: True where a depth is outside [0, 1] or a linear depth
-    negative (NaN included)."""
-    faces, n, _ = depth.shape
-    for fr in range(faces * n):
+@njit(cache=True, nogil=True)
+def _bad_map_rows(depth, second, linear, out, fr_lo, fr_hi):
+    """For (face, row) lines [fr_lo, fr_hi) of the maps (line = face * R + row): True where a
+    depth is outside [0, 1] or a linear depth negative (NaN included)."""
+    n = depth.shape[1]
+    for fr in range(fr_lo, fr_hi):
         f, r = fr // n, fr % n
         bad = False
         for c in range(n):
             d, s, z = depth[f, r, c], second[f, r, c], linear[f, r, c]
-            if not (0.0 <= d <= 1.0 and 0.0 <= s <= 1.0 and z >= 0.0):
-                bad = True
-                break
+            bad |= not ((0.0 <= d) & (d <= 1.0) & (0.0 <= s) & (s <= 1.0) & (z >= 0.0))
         out[fr] = bad
 
 
@@ -157,7 +162,7 @@ def check_buffers(gb, sm):
     columns = np.full(1, -1, dtype=np.int64)
     if not _values_checked(gb, ("position", "geometric_normal", "mask")):
         columns = np.empty(mask.shape[0], dtype=np.int64)
-        _bad_columns(gb.position, gb.geometric_normal, gb.mask, MAX_COORDINATE, columns)
+        run_items(_bad_columns, mask.shape[0], gb.position, gb.geometric_normal, gb.mask, MAX_COORDINATE, columns)
     rows = np.flatnonzero(columns >= 0)
     if len(rows):
         row, col = int(rows[0]), int(columns[rows[0]])
@@ -209,7 +214,7 @@ def check_buffers(gb, sm):
     sm = _contiguous(sm, ("depth", "second_depth", "linear_depth"))
     if not _values_checked(sm, MAP_VALUES):
         bad_rows = np.empty(sm.depth.shape[0] * sm.depth.shape[1], dtype=np.bool_)
-        _bad_map_rows(sm.depth, sm.second_depth, sm.linear_depth, bad_rows)
+        run_items(_bad_map_rows, bad_rows.shape[0], sm.depth, sm.second_depth, sm.linear_depth, bad_rows)
         if bad_rows.any():
             face, row = divmod(int(np.flatnonzero(bad_rows)[0]), sm.depth.shape[1])
             raise ParameterError(f"ShadowMap face {face}, row {row}: depth and second_depth must be window depths "
