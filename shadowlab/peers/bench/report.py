@@ -23,6 +23,9 @@ TARGETS = {
     ("heavy", "pcf5:kernel"): 0.5, ("heavy", "pcss:kernel"): 0.5,
     ("small", "pcf5:kernel"): 0.5, ("small", "pcss:kernel"): 0.5,
 }
+# Issue 15: the light and camera passes at 2 threads at least this much faster than at 1.
+SPEEDUP_TARGET = 1.8
+SPEEDUP_ITEMS = ("light", "gbuffer")
 # First render of the demo scene in a fresh process with a warm cache: seconds.
 FIRST_RENDER_TARGET_S = 2.0
 
@@ -91,6 +94,7 @@ def summarize(results: dict) -> dict:
             summary["targets"].append({"scene": name, "item": item, "threads": threads, "ratio": r["ratio"],
                                        "target": bound, "met": r["ratio"] <= bound,
                                        "factor_to_target": r["ratio"] / bound})
+    summary["speedups"] = speedups(summary)
     if results.get("reference"):
         summary["reference_lines"] = reference_summary_lines(results["reference"])
     fc = results.get("first_call")
@@ -100,6 +104,23 @@ def summarize(results: dict) -> dict:
     if results.get("startup"):
         summary["startup"] = results["startup"]["medians"]
     return summary
+
+
+def speedups(summary: dict) -> list:
+    """Per scene and SPEEDUP_ITEMS item: shadowlab's and llvmpipe's 1-thread / 2-thread time
+    (medians), against SPEEDUP_TARGET; empty unless both thread counts were run."""
+    out = []
+    for name, s in summary["scenes"].items():
+        for item in SPEEDUP_ITEMS:
+            rows = s.get("rows", {}).get(item, {})
+            one, two = _per_thread(rows, "1"), _per_thread(rows, "2")
+            if not one or not two:
+                continue
+            ours = one["shadowlab_s"] / two["shadowlab_s"]
+            theirs = one["llvmpipe_s"] / two["llvmpipe_s"] if two["llvmpipe_s"] else None
+            out.append({"scene": name, "item": item, "shadowlab": ours, "llvmpipe": theirs,
+                        "target": SPEEDUP_TARGET, "met": ours >= SPEEDUP_TARGET})
+    return out
 
 
 # ---------------------------------------------------------------------------------------
@@ -145,6 +166,14 @@ def markdown(results: dict, summary: dict) -> str:
                           [[t["scene"], ITEM_LABELS[t["item"]], t["threads"], f"{t['ratio']:.2f}",
                             f"<= {t['target']}", "yes" if t["met"] else "no", f"{t['factor_to_target']:.2f}"]
                            for t in summary["targets"]])
+        lines.append("")
+    if summary.get("speedups"):
+        lines += ["## Two-thread speed-up", "", "1-thread median / 2-thread median of the same item (target: "
+                  f"shadowlab >= {SPEEDUP_TARGET}x).", ""]
+        lines += md_table(["scene", "item", "shadowlab", "llvmpipe", "target", "met"],
+                          [[u["scene"], ITEM_LABELS[u["item"]], f"{u['shadowlab']:.2f}x",
+                            "-" if u["llvmpipe"] is None else f"{u['llvmpipe']:.2f}x", f">= {u['target']}x",
+                            "yes" if u["met"] else "no"] for u in summary["speedups"]])
         lines.append("")
     fc = results.get("first_call")
     if fc:
