@@ -9,6 +9,10 @@ shadow map of different scenes are never combined.
 Memory: :func:`scene_memory_bytes` is the peak of a whole render (both passes, a technique's
 visibility, shading and sRGB encoding), from the per-pixel and per-texel sizes below; the
 passes refuse a render that would not fit (:func:`check_memory`) before allocating anything.
+The maps, the G-buffer's channels and the rasterizer's scratch are recycled buffers
+(:mod:`shadowlab.core.pool`): a pass reuses the memory of a previous result nobody holds any
+more instead of faulting in fresh pages. A scene's triangle soup is checked once
+(:func:`checked_soup`), not by every pass.
 """
 from __future__ import annotations
 
@@ -19,12 +23,13 @@ import numpy as np
 from numba import njit
 
 from ..vocab.constants import CASTER_FACES, LIGHT_TYPES, MAX_SIDE
-from ..vocab.errors import ParameterError, show
+from ..vocab.errors import ParameterError, ResourceError, show
 from .depthformat import check_depth_format, is_reversed, store_depth
 from .memory import RASTER_BYTES_PER_TRIANGLE, available_memory_bytes, check_bytes
 from .parallel import run_items
+from .pool import release, take
 from .raster import (MAP_DTYPES, OPTIONAL_MAPS, TARGET_BYTES_PER_PIXEL, RasterResult, check_maps, check_matrix,
-                     check_triangles, empty_map, rasterize, rasterize_into)
+                     check_triangles, empty_map, rasterize_into, triangle_reach)
 from .scene import Scene
 
 # interpolate's barycentric products are of two clip-space coordinates: each stays below this.
@@ -197,10 +202,43 @@ def scene_memory_bytes(camera_width, camera_height, light_resolution, faces, tri
 
 
 def check_memory(width, height, resolution, faces, triangles=0, technique=None):
-    """Raise ResourceError before allocating buffers that would not fit in memory."""
-    check_bytes(scene_memory_bytes(width, height, resolution, faces, triangles, technique),
-                f"buffers for a {width}x{height} image and {faces} x {resolution}^2 shadow map",
-                available_memory_bytes())
+    """Raise ResourceError before allocating buffers that would not fit in memory (the free
+    recycled buffers of shadowlab.core.pool are released first if they are what is missing)."""
+    need = scene_memory_bytes(width, height, resolution, faces, triangles, technique)
+    what = f"buffers for a {width}x{height} image and {faces} x {resolution}^2 shadow map"
+    try:
+        check_bytes(need, what, available_memory_bytes())
+    except ResourceError:
+        if not release():
+            raise
+        check_bytes(need, what, available_memory_bytes())
+
+
+def checked_soup(scene: Scene):
+    """(triangles, corner_normals, reach) of ``scene``: its triangle soup as check_triangles
+    returns it, the corner normals (float64, checked finite) and triangle_reach, computed once
+    per soup (the passes of one scene do not scan its 9 x T coordinates again; like
+    ``scene.digest``, this assumes the soup is not changed in place)."""
+    tris, normals = scene.triangles(), scene.corner_normals()
+    cached = scene.__dict__.get("_checked_soup")
+    if cached is not None and cached[0] is tris and cached[1] is normals:
+        return cached[2:]
+    checked = check_triangles(tris)
+    checked_normals = _checked_normals(normals, checked)
+    out = (checked, checked_normals, triangle_reach(checked))
+    scene.__dict__["_checked_soup"] = (tris, normals) + out
+    return out
+
+
+def _checked_normals(corner_normals, tris) -> np.ndarray:
+    """``corner_normals`` of (T, 3, 3) ``tris`` as finite contiguous float64 (ParameterError otherwise)."""
+    if not isinstance(corner_normals, np.ndarray) or corner_normals.shape != tris.shape or \
+            corner_normals.dtype.kind not in "fiu":
+        raise ParameterError(f"corner_normals shape {np.shape(corner_normals)} does not match triangles {tris.shape}")
+    normals = np.ascontiguousarray(corner_normals, dtype=np.float64)
+    if normals.size and not (np.isfinite(normals.min()) and np.isfinite(normals.max())):
+        raise ParameterError("corner_normals must be finite")
+    return normals
 
 
 def facing_light(triangles: np.ndarray, light) -> np.ndarray:
@@ -221,7 +259,7 @@ def caster_triangles(scene: Scene, faces: str = "both"):
     and their (K,) indices into ``scene.triangles()`` (None when every triangle is drawn)."""
     if not isinstance(faces, str) or faces not in CASTER_FACES:
         raise ParameterError(f"faces must be one of {', '.join(CASTER_FACES)}, got {show(faces)}")
-    tris = check_triangles(scene.triangles())
+    tris = checked_soup(scene)[0]
     if faces == "both":
         return tris, None
     front = facing_light(tris, scene.light)
@@ -265,6 +303,7 @@ def render_shadow_map(scene: Scene, faces: str = "both", *, maps=OPTIONAL_MAPS,
     if light.depth_format != "float32":
         keep = OPTIONAL_MAPS
     tris, kept = caster_triangles(scene, caster_faces)
+    reach = checked_soup(scene)[2] if kept is None else None
     check_memory(scene.camera.width, scene.camera.height, light.resolution, light.faces, len(tris))
     views = light.view_from_world
     proj = check_matrix("the light's clip_from_view", light.clip_from_view)
@@ -275,7 +314,7 @@ def render_shadow_map(scene: Scene, faces: str = "both", *, maps=OPTIONAL_MAPS,
     for face, view in enumerate(views):
         rasterize_into(tris, check_matrix("the light's view_from_world", view), proj,
                        RasterResult(*(empty_map(MAP_DTYPES[name]) if a is None else a[face]
-                                      for name, a in zip(RasterResult._fields, maps))))
+                                      for name, a in zip(RasterResult._fields, maps))), reach)
     triangle_id = scene_triangle_ids(maps.triangle_id, kept)
     depth, second_depth, linear_depth = store_depth(maps.depth, maps.second_depth, maps.linear_depth,
                                                     maps.triangle_id, proj, light.depth_format)
@@ -290,10 +329,11 @@ def render_shadow_map(scene: Scene, faces: str = "both", *, maps=OPTIONAL_MAPS,
 
 
 def _map_array(out, name, shape) -> np.ndarray:
-    """The (F, R, R) array for map ``name``: ``out``'s if given (checked), else a new one."""
+    """The (F, R, R) array for map ``name``: ``out``'s if given (checked), else a recycled or
+    new one (shadowlab.core.pool: a fresh 4096^2 map costs its page faults on every pass)."""
     dtype = MAP_DTYPES[name]
     if out is None:
-        return np.empty(shape, dtype=dtype)
+        return take(shape, dtype)
     if not isinstance(out, ShadowMap):
         raise ParameterError(f"out must be a ShadowMap, got {type(out).__name__}")
     a = getattr(out, name)
@@ -323,7 +363,7 @@ def _caster_meshes(triangle_id, second_depth, triangle_mesh_id, n_meshes):
 
 @njit(cache=True, _nrt=False)
 def _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, width, height,
-                     position, normal, geometric_normal, materials, mask, mesh_id, albedo, row):
+                     position, normal, geometric_normal, materials, mask, mesh_id, albedo, bad, row):
     """Row ``row`` of :func:`_interpolate_kernel`: perspective-correct attributes of the
     visible triangle at each pixel centre (zeros on background: the outputs need not be cleared).
 
@@ -331,7 +371,8 @@ def _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, wi
     rasterization): b is orthogonal to (x_i - x w_i) and (y_i - y w_i), normalised to sum 1,
     so it is the point of the triangle that projects onto the pixel centre.
     With a non-empty ``mask`` (H, W) the same pass fills the materials too (:func:`_material_row`
-    with ``materials`` = (triangle_mesh_id, albedos)).
+    with ``materials`` = (triangle_mesh_id, albedos)). ``bad[row]`` gets the first covered
+    column whose attributes are not finite, -1 if none.
     """
     m = clip_from_world
     with_materials = mask.shape[0] != 0
@@ -341,6 +382,7 @@ def _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, wi
     y_ndc = 1.0 - 2.0 * (row + 0.5) / height
     # Neighbouring pixels mostly see the same triangle: keep its clip-space vertices.
     last = -1
+    bad[row] = -1
     cx0 = cy0 = cw0 = cx1 = cy1 = cw1 = cx2 = cy2 = cw2 = 0.0
     gx = gy = gz = 0.0
     for col in range(width):
@@ -399,15 +441,21 @@ def _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, wi
         position[row, col, 0], position[row, col, 1], position[row, col, 2] = px, py, pz
         normal[row, col, 0], normal[row, col, 1], normal[row, col, 2] = sx, sy, sz
         geometric_normal[row, col, 0], geometric_normal[row, col, 1], geometric_normal[row, col, 2] = ox, oy, oz
+        # The stored float32 values are tested (a finite float64 may overflow float32).
+        if bad[row] < 0:
+            for k in range(3):
+                if not (np.isfinite(position[row, col, k]) and np.isfinite(normal[row, col, k]) and
+                        np.isfinite(geometric_normal[row, col, k])):
+                    bad[row] = col
 
 
 @njit(cache=True, nogil=True)
 def _interpolate_kernel(tri_id, triangles, corner_normals, clip_from_world, eye, width, height,
-                        position, normal, geometric_normal, materials, mask, mesh_id, albedo, row_lo, row_hi):
+                        position, normal, geometric_normal, materials, mask, mesh_id, albedo, bad, row_lo, row_hi):
     """:func:`_interpolate_row` of rows [row_lo, row_hi) (run over all rows by parallel.run_items)."""
     for row in range(row_lo, row_hi):
         _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, width, height, position, normal,
-                         geometric_normal, materials, mask, mesh_id, albedo, row)
+                         geometric_normal, materials, mask, mesh_id, albedo, bad, row)
 
 
 def interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_from_view):
@@ -424,39 +472,40 @@ def interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_fr
     return _interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_from_view, None)[:3]
 
 
-def _interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_from_view, materials):
+def _interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_from_view, materials, soup=None):
     """:func:`interpolate`; with ``materials`` = (triangle_mesh_id (T,) int32, albedos (M, 3)) it
-    also returns the coverage mask, mesh id and albedo (H, W[, 3]) from the same pass, else Nones."""
+    also returns the coverage mask, mesh id and albedo (H, W[, 3]) from the same pass, else Nones.
+    ``soup``: (triangles, corner_normals, reach) already checked (:func:`checked_soup`) and a
+    ``triangle_id`` from :func:`rasterize` of those triangles, whose range needs no check."""
     tid = np.asarray(triangle_id) if isinstance(triangle_id, np.ndarray) else None
     if tid is None or tid.ndim != 2 or tid.dtype.kind not in "iu" or not (1 <= min(tid.shape) and
                                                                            max(tid.shape) <= MAX_SIDE):
         raise ParameterError(f"triangle_id must be an (H, W) integer array with sides in [1, {MAX_SIDE}], got "
                              f"{show(getattr(triangle_id, 'dtype', type(triangle_id).__name__))} "
                              f"{np.shape(triangle_id)}")
-    tris = check_triangles(triangles)
-    if not isinstance(corner_normals, np.ndarray) or corner_normals.shape != tris.shape or \
-            corner_normals.dtype.kind not in "fiu":
-        raise ParameterError(f"corner_normals shape {np.shape(corner_normals)} does not match triangles {tris.shape}")
-    normals = np.ascontiguousarray(corner_normals, dtype=np.float64)
-    if not np.all(np.isfinite(normals)):
-        raise ParameterError("corner_normals must be finite")
+    if soup is None:
+        tris = check_triangles(triangles)
+        normals = _checked_normals(corner_normals, tris)
+        reach = triangle_reach(tris)
+    else:
+        tris, normals, reach = soup
     height, width = tid.shape
-    if tid.size and (int(tid.min()) < -1 or int(tid.max()) >= tris.shape[0]):
+    if soup is None and tid.size and (int(tid.min()) < -1 or int(tid.max()) >= tris.shape[0]):
         raise ParameterError(f"triangle_id must be -1 (background) or an index into the {tris.shape[0]} "
                              f"triangles, got values in [{int(tid.min())}, {int(tid.max())}]")
     view = check_matrix("view_from_world", view_from_world, invertible=True)
     clip_from_world = check_matrix("clip_from_view", clip_from_view) @ view
-    reach = float(max(-tris.min(), tris.max())) if tris.size else 0.0
     if not float(np.max(np.abs(clip_from_world[:, :3]).sum(axis=1) * reach + np.abs(clip_from_world[:, 3]))) \
             <= INTERPOLATE_CLIP_RANGE:
         raise ParameterError("clip_from_view @ view_from_world takes the triangles beyond the range of the "
                              "barycentric products")
     eye = np.linalg.inv(view)[:3, 3].copy()
     check_bytes(height * width * 36, f"the interpolated attributes of a {width}x{height} image")
-    # Written whole by the kernel (zeros on background), in parallel: no clearing pass.
-    position = np.empty((height, width, 3), dtype=np.float32)
-    normal = np.empty((height, width, 3), dtype=np.float32)
-    geometric_normal = np.empty((height, width, 3), dtype=np.float32)
+    # Written whole by the kernel (zeros on background), in parallel: no clearing pass; on
+    # recycled buffers (shadowlab.core.pool), as the outputs below.
+    position = take((height, width, 3), np.float32)
+    normal = take((height, width, 3), np.float32)
+    geometric_normal = take((height, width, 3), np.float32)
     tid = np.ascontiguousarray(tid, dtype=np.int32)
     if materials is None:
         materials = (np.empty(0, dtype=np.int32), np.empty((0, 3), dtype=np.float32))
@@ -466,38 +515,25 @@ def _interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_f
     else:
         materials = (np.ascontiguousarray(materials[0], dtype=np.int32),
                      np.ascontiguousarray(materials[1], dtype=np.float32))
-        mask = np.empty((height, width), dtype=np.bool_)
-        mesh_id = np.empty((height, width), dtype=np.int32)
-        albedo = np.empty((height, width, 3), dtype=np.float32)
+        mask = take((height, width), np.bool_)
+        mesh_id = take((height, width), np.int32)
+        albedo = take((height, width, 3), np.float32)
         outputs = (mask, mesh_id, albedo)
+    bad = np.empty(height, dtype=np.int64)
     if tris.shape[0]:
         run_items(_interpolate_kernel, height, tid, tris, normals, clip_from_world, eye, width, height, position,
-                  normal, geometric_normal, materials, mask, mesh_id, albedo)
+                  normal, geometric_normal, materials, mask, mesh_id, albedo, bad)
     else:
         position[:], normal[:], geometric_normal[:] = 0.0, 0.0, 0.0
         if mask.size:
             mask[:], mesh_id[:], albedo[:] = False, -1, 0.0
-    if tris.shape[0]:
-        bad = _first_non_finite(tid, position, normal, geometric_normal)
-        if bad >= 0:
-            raise ParameterError(f"pixel (row {bad // width}, col {bad % width}): its triangle does not project onto "
-                                 f"it (ids must come from rasterize with the same matrices): its position is not "
-                                 f"finite")
+    rows = np.flatnonzero(bad >= 0) if tris.shape[0] else ()
+    if len(rows):
+        row, col = int(rows[0]), int(bad[rows[0]])
+        raise ParameterError(f"pixel (row {row}, col {col}): its triangle does not project onto "
+                             f"it (ids must come from rasterize with the same matrices): its position is not "
+                             f"finite")
     return (position, normal, geometric_normal) + outputs
-
-
-@njit(cache=True)
-def _first_non_finite(tri_id, position, normal, geometric_normal):
-    """Flat index of the first covered pixel with a non-finite attribute, -1 if none."""
-    height, width = tri_id.shape
-    for row in range(height):
-        for col in range(width):
-            if tri_id[row, col] >= 0:
-                for k in range(3):
-                    if not (np.isfinite(position[row, col, k]) and np.isfinite(normal[row, col, k]) and
-                            np.isfinite(geometric_normal[row, col, k])):
-                        return row * width + col
-    return -1
 
 
 @njit(cache=True)
@@ -518,13 +554,18 @@ def render_gbuffer(scene: Scene) -> GBuffer:
     if not isinstance(scene, Scene):
         raise ParameterError(f"render_gbuffer expects a Scene, got {type(scene).__name__}")
     cam = scene.camera
-    tris = scene.triangles()
+    soup = checked_soup(scene)
+    tris = soup[0]
     check_memory(cam.width, cam.height, scene.light.resolution, scene.light.faces, len(tris))
     view, proj = cam.view_from_world, cam.clip_from_view
-    # The camera pass has no use for the second-nearest depth.
-    raster = rasterize(tris, view, proj, cam.width, cam.height, maps=("linear_depth", "triangle_id"))
+    # rasterize's work without its scan of the soup (checked_soup did it once): the camera pass
+    # has no use for the second-nearest depth.
+    shape = (cam.height, cam.width)
+    raster = RasterResult(take(shape, np.float32), empty_map(np.float32), take(shape, np.float32),
+                          take(shape, np.int32))
+    rasterize_into(tris, check_matrix("view_from_world", view), check_matrix("clip_from_view", proj), raster, soup[2])
     position, normal, geometric_normal, mask, mesh_id, albedo = _interpolate(
-        raster.triangle_id, tris, scene.corner_normals(), view, proj, (scene.triangle_mesh_id(), scene.albedos()))
+        raster.triangle_id, tris, soup[1], view, proj, (scene.triangle_mesh_id(), scene.albedos()), soup)
     return GBuffer(position=position, normal=normal, geometric_normal=geometric_normal, albedo=albedo,
                    depth=raster.depth, linear_depth=raster.linear_depth, triangle_id=raster.triangle_id,
                    mesh_id=mesh_id, mask=mask, eye=np.asarray(cam.eye, dtype=np.float64),

@@ -36,10 +36,10 @@ from numba import njit
 
 from ..vocab.constants import MAX_COORDINATE, MAX_SIDE, MAX_TRIANGLES
 from ..vocab.errors import ParameterError, show
-from .memory import check_bytes
 from .parallel import run_items
+from .pool import check_bytes, take
 from .raster_setup import (GUARD_BAND_PX, HALF_PIXEL, PLANE_DZDX, PLANE_DZDY, PLANE_X0, PLANE_Y0, PLANE_Z0,
-                           SUB_TRIANGLE_BYTES, SUBPIXEL, bin_sub_triangles, setup_chunks,
+                           SUB_TRIANGLE_BYTES, SUBPIXEL, SubTriangles, bin_sub_triangles, setup_chunks,
                            setup_kernel, sub_triangles)
 
 # Rows per parallel work item: small enough to balance 2 cores, large enough to amortise.
@@ -283,10 +283,15 @@ def check_triangles(triangles, name="triangles") -> np.ndarray:
     return tris
 
 
-def _check_projection(m, proj, tris):
+def triangle_reach(tris) -> float:
+    """The largest |coordinate| of (T, 3, 3) ``tris`` (0.0 if there are none)."""
+    return float(max(-tris.min(), tris.max())) if tris.size else 0.0
+
+
+def _check_projection(m, proj, tris, reach=None):
     """The clip-space coordinates stay within CLIP_RANGE and window depth maps back to linear
-    depth (no division by zero for any depth in [0, 1])."""
-    reach = float(max(-tris.min(), tris.max())) if tris.size else 0.0
+    depth (no division by zero for any depth in [0, 1]); ``reach``: triangle_reach(tris) if known."""
+    reach = triangle_reach(tris) if reach is None else reach
     bound = float(np.max(np.abs(m[:, :3]).sum(axis=1) * reach + np.abs(m[:, 3])))
     if not bound <= CLIP_RANGE:
         raise ParameterError(f"clip_from_view @ view_from_world takes the triangles beyond the rasterizer's range "
@@ -344,19 +349,22 @@ def rasterize(triangles: np.ndarray, view_from_world: np.ndarray, clip_from_view
     proj = check_matrix("clip_from_view", clip_from_view)
     check_bytes(width * height * TARGET_BYTES_PER_PIXEL + tris.shape[0] * SETUP_BYTES_PER_TRIANGLE,
                 f"a {width}x{height} rasterization of {tris.shape[0]:,} triangles")
-    target = RasterResult(*(np.empty((height, width), dtype=MAP_DTYPES[name]) if name == "depth" or name in keep
+    # Recycled buffers (shadowlab.core.pool): fresh memory of this size costs page faults.
+    target = RasterResult(*(take((height, width), MAP_DTYPES[name]) if name == "depth" or name in keep
                             else empty_map(MAP_DTYPES[name]) for name in RasterResult._fields))
     rasterize_into(tris, view, proj, target)
     return RasterResult(*(a if name == "depth" or name in keep else None for name, a in zip(RasterResult._fields, target)))
 
 
-def rasterize_into(tris: np.ndarray, view: np.ndarray, proj: np.ndarray, target: RasterResult) -> None:
+def rasterize_into(tris: np.ndarray, view: np.ndarray, proj: np.ndarray, target: RasterResult,
+                   reach: float | None = None) -> None:
     """:func:`rasterize` into the (H, W) C-contiguous arrays of ``target`` (cleared here; an
     optional map given as an :func:`empty_map` is not kept); ``tris`` (T, 3, 3) and the
-    matrices as :func:`check_triangles` and :func:`check_matrix` return them."""
+    matrices as :func:`check_triangles` and :func:`check_matrix` return them; ``reach``:
+    :func:`triangle_reach` of ``tris`` when the caller knows it (else computed)."""
     height, width = target.depth.shape
     m = proj @ view
-    _check_projection(m, proj, tris)
+    _check_projection(m, proj, tris, reach)
     # Guard band in NDC units per axis (GUARD_BAND_PX pixels beyond the viewport centre).
     gx = GUARD_BAND_PX / (0.5 * width)
     gy = GUARD_BAND_PX / (0.5 * height)
@@ -368,15 +376,18 @@ def rasterize_into(tris: np.ndarray, view: np.ndarray, proj: np.ndarray, target:
         target.linear_depth.fill(np.inf)
         target.triangle_id.fill(-1)
         return
-    counts = np.zeros(n_tris, dtype=np.int64)
+    # The scratch comes from the pool too: the same scene's next pass gets the same buffers.
+    counts = take(n_tris, np.int64)
+    counts.fill(0)  # the counting pass leaves a triangle that covers nothing untouched
     n_chunks = setup_chunks(n_tris)
     run_items(setup_kernel, n_chunks, tris, m, width, height, gx, gy, counts, counts, sub_triangles(0), True)
-    offsets = np.zeros(n_tris, dtype=np.int64)
-    if n_tris:
-        np.cumsum(counts[:-1], out=offsets[1:])
+    offsets = take(n_tris, np.int64)
+    offsets[0] = 0
+    np.cumsum(counts[:-1], out=offsets[1:])
     n_sub = int(counts.sum())
     check_bytes(n_sub * SUB_TRIANGLE_BYTES, f"the {n_sub:,} clipped triangles of a {width}x{height} rasterization")
-    subs = sub_triangles(n_sub)
+    subs = SubTriangles(take((n_sub, 3), np.int32), take((n_sub, 3), np.int32), take((n_sub, 5), np.float64),
+                        take(n_sub, np.int32))
     if n_sub:
         run_items(setup_kernel, n_chunks, tris, m, width, height, gx, gy, counts, offsets, subs, False)
     band_start, items = bin_sub_triangles(subs, height, BAND_ROWS)
