@@ -362,7 +362,7 @@ def _caster_meshes(triangle_id, second_depth, triangle_mesh_id, n_meshes):
 
 
 @njit(cache=True, _nrt=False)
-def _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, width, height,
+def _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, x_ndcs, height,
                      position, normal, geometric_normal, materials, mask, mesh_id, albedo, bad, row):
     """Row ``row`` of :func:`_interpolate_kernel`: perspective-correct attributes of the
     visible triangle at each pixel centre (zeros on background: the outputs need not be cleared).
@@ -372,19 +372,24 @@ def _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, wi
     so it is the point of the triangle that projects onto the pixel centre.
     With a non-empty ``mask`` (H, W) the same pass fills the materials too (:func:`_material_row`
     with ``materials`` = (triangle_mesh_id, albedos)). ``bad[row]`` gets the first covered
-    column whose attributes are not finite, -1 if none.
+    column whose attributes are not finite, -1 if none. ``x_ndcs`` (W,): each column centre's
+    NDC x, 2 (col + 0.5) / W - 1.
     """
     m = clip_from_world
+    width = x_ndcs.shape[0]
     with_materials = mask.shape[0] != 0
     triangle_mesh_id, albedos = materials
     if with_materials:
         _material_row(tri_id, triangle_mesh_id, albedos, mask, mesh_id, albedo, row)
     y_ndc = 1.0 - 2.0 * (row + 0.5) / height
-    # Neighbouring pixels mostly see the same triangle: keep its clip-space vertices.
+    # Neighbouring pixels mostly see the same triangle: keep what depends on it and the row
+    # only (its corners, corner normals, face normal, the y terms of the barycentrics).
     last = -1
     bad[row] = -1
-    cx0 = cy0 = cw0 = cx1 = cy1 = cw1 = cx2 = cy2 = cw2 = 0.0
+    cx0 = cw0 = cx1 = cw1 = cx2 = cw2 = c0 = c1 = c2 = 0.0
     gx = gy = gz = 0.0
+    p0x = p0y = p0z = p1x = p1y = p1z = p2x = p2y = p2z = 0.0
+    n0x = n0y = n0z = n1x = n1y = n1z = n2x = n2y = n2z = 0.0
     for col in range(width):
         t = tri_id[row, col]
         if t < 0:
@@ -393,27 +398,32 @@ def _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, wi
                 normal[row, col, k] = 0.0
                 geometric_normal[row, col, k] = 0.0
             continue
-        p0, p1, p2 = triangles[t, 0], triangles[t, 1], triangles[t, 2]
         if t != last:
             last = t
-            cx0 = m[0, 0] * p0[0] + m[0, 1] * p0[1] + m[0, 2] * p0[2] + m[0, 3]
-            cy0 = m[1, 0] * p0[0] + m[1, 1] * p0[1] + m[1, 2] * p0[2] + m[1, 3]
-            cw0 = m[3, 0] * p0[0] + m[3, 1] * p0[1] + m[3, 2] * p0[2] + m[3, 3]
-            cx1 = m[0, 0] * p1[0] + m[0, 1] * p1[1] + m[0, 2] * p1[2] + m[0, 3]
-            cy1 = m[1, 0] * p1[0] + m[1, 1] * p1[1] + m[1, 2] * p1[2] + m[1, 3]
-            cw1 = m[3, 0] * p1[0] + m[3, 1] * p1[1] + m[3, 2] * p1[2] + m[3, 3]
-            cx2 = m[0, 0] * p2[0] + m[0, 1] * p2[1] + m[0, 2] * p2[2] + m[0, 3]
-            cy2 = m[1, 0] * p2[0] + m[1, 1] * p2[1] + m[1, 2] * p2[2] + m[1, 3]
-            cw2 = m[3, 0] * p2[0] + m[3, 1] * p2[1] + m[3, 2] * p2[2] + m[3, 3]
-            e1x, e1y, e1z = p1[0] - p0[0], p1[1] - p0[1], p1[2] - p0[2]
-            e2x, e2y, e2z = p2[0] - p0[0], p2[1] - p0[1], p2[2] - p0[2]
+            p0x, p0y, p0z = triangles[t, 0, 0], triangles[t, 0, 1], triangles[t, 0, 2]
+            p1x, p1y, p1z = triangles[t, 1, 0], triangles[t, 1, 1], triangles[t, 1, 2]
+            p2x, p2y, p2z = triangles[t, 2, 0], triangles[t, 2, 1], triangles[t, 2, 2]
+            n0x, n0y, n0z = corner_normals[t, 0, 0], corner_normals[t, 0, 1], corner_normals[t, 0, 2]
+            n1x, n1y, n1z = corner_normals[t, 1, 0], corner_normals[t, 1, 1], corner_normals[t, 1, 2]
+            n2x, n2y, n2z = corner_normals[t, 2, 0], corner_normals[t, 2, 1], corner_normals[t, 2, 2]
+            cx0 = m[0, 0] * p0x + m[0, 1] * p0y + m[0, 2] * p0z + m[0, 3]
+            cy0 = m[1, 0] * p0x + m[1, 1] * p0y + m[1, 2] * p0z + m[1, 3]
+            cw0 = m[3, 0] * p0x + m[3, 1] * p0y + m[3, 2] * p0z + m[3, 3]
+            cx1 = m[0, 0] * p1x + m[0, 1] * p1y + m[0, 2] * p1z + m[0, 3]
+            cy1 = m[1, 0] * p1x + m[1, 1] * p1y + m[1, 2] * p1z + m[1, 3]
+            cw1 = m[3, 0] * p1x + m[3, 1] * p1y + m[3, 2] * p1z + m[3, 3]
+            cx2 = m[0, 0] * p2x + m[0, 1] * p2y + m[0, 2] * p2z + m[0, 3]
+            cy2 = m[1, 0] * p2x + m[1, 1] * p2y + m[1, 2] * p2z + m[1, 3]
+            cw2 = m[3, 0] * p2x + m[3, 1] * p2y + m[3, 2] * p2z + m[3, 3]
+            c0, c1, c2 = cy0 - y_ndc * cw0, cy1 - y_ndc * cw1, cy2 - y_ndc * cw2
+            e1x, e1y, e1z = p1x - p0x, p1y - p0y, p1z - p0z
+            e2x, e2y, e2z = p2x - p0x, p2y - p0y, p2z - p0z
             gx, gy, gz = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
             gl = np.sqrt(gx * gx + gy * gy + gz * gz)
             if gl > 0.0:
                 gx, gy, gz = gx / gl, gy / gl, gz / gl
-        x_ndc = 2.0 * (col + 0.5) / width - 1.0
+        x_ndc = x_ndcs[col]
         a0, a1, a2 = cx0 - x_ndc * cw0, cx1 - x_ndc * cw1, cx2 - x_ndc * cw2
-        c0, c1, c2 = cy0 - y_ndc * cw0, cy1 - y_ndc * cw1, cy2 - y_ndc * cw2
         b0 = a1 * c2 - a2 * c1
         b1 = a2 * c0 - a0 * c2
         b2 = a0 * c1 - a1 * c0
@@ -422,13 +432,12 @@ def _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, wi
             b0, b1, b2 = 1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0
         else:
             b0, b1, b2 = b0 / total, b1 / total, b2 / total
-        px = b0 * p0[0] + b1 * p1[0] + b2 * p2[0]
-        py = b0 * p0[1] + b1 * p1[1] + b2 * p2[1]
-        pz = b0 * p0[2] + b1 * p1[2] + b2 * p2[2]
-        n0, n1, n2 = corner_normals[t, 0], corner_normals[t, 1], corner_normals[t, 2]
-        sx = b0 * n0[0] + b1 * n1[0] + b2 * n2[0]
-        sy = b0 * n0[1] + b1 * n1[1] + b2 * n2[1]
-        sz = b0 * n0[2] + b1 * n1[2] + b2 * n2[2]
+        px = b0 * p0x + b1 * p1x + b2 * p2x
+        py = b0 * p0y + b1 * p1y + b2 * p2y
+        pz = b0 * p0z + b1 * p1z + b2 * p2z
+        sx = b0 * n0x + b1 * n1x + b2 * n2x
+        sy = b0 * n0y + b1 * n1y + b2 * n2y
+        sz = b0 * n0z + b1 * n1z + b2 * n2z
         sl = np.sqrt(sx * sx + sy * sy + sz * sz)
         if sl > 0.0:
             sx, sy, sz = sx / sl, sy / sl, sz / sl
@@ -438,23 +447,25 @@ def _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, wi
         ox, oy, oz = gx, gy, gz
         if gx * (eye[0] - px) + gy * (eye[1] - py) + gz * (eye[2] - pz) < 0.0:
             ox, oy, oz, sx, sy, sz = -gx, -gy, -gz, -sx, -sy, -sz
-        position[row, col, 0], position[row, col, 1], position[row, col, 2] = px, py, pz
-        normal[row, col, 0], normal[row, col, 1], normal[row, col, 2] = sx, sy, sz
-        geometric_normal[row, col, 0], geometric_normal[row, col, 1], geometric_normal[row, col, 2] = ox, oy, oz
         # The stored float32 values are tested (a finite float64 may overflow float32).
-        if bad[row] < 0:
-            for k in range(3):
-                if not (np.isfinite(position[row, col, k]) and np.isfinite(normal[row, col, k]) and
-                        np.isfinite(geometric_normal[row, col, k])):
-                    bad[row] = col
+        fpx, fpy, fpz = np.float32(px), np.float32(py), np.float32(pz)
+        fsx, fsy, fsz = np.float32(sx), np.float32(sy), np.float32(sz)
+        fox, foy, foz = np.float32(ox), np.float32(oy), np.float32(oz)
+        position[row, col, 0], position[row, col, 1], position[row, col, 2] = fpx, fpy, fpz
+        normal[row, col, 0], normal[row, col, 1], normal[row, col, 2] = fsx, fsy, fsz
+        geometric_normal[row, col, 0], geometric_normal[row, col, 1], geometric_normal[row, col, 2] = fox, foy, foz
+        if bad[row] < 0 and not (np.isfinite(fpx) and np.isfinite(fpy) and np.isfinite(fpz) and np.isfinite(fsx) and
+                                 np.isfinite(fsy) and np.isfinite(fsz) and np.isfinite(fox) and np.isfinite(foy) and
+                                 np.isfinite(foz)):
+            bad[row] = col
 
 
 @njit(cache=True, nogil=True)
-def _interpolate_kernel(tri_id, triangles, corner_normals, clip_from_world, eye, width, height,
+def _interpolate_kernel(tri_id, triangles, corner_normals, clip_from_world, eye, x_ndcs, height,
                         position, normal, geometric_normal, materials, mask, mesh_id, albedo, bad, row_lo, row_hi):
     """:func:`_interpolate_row` of rows [row_lo, row_hi) (run over all rows by parallel.run_items)."""
     for row in range(row_lo, row_hi):
-        _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, width, height, position, normal,
+        _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, x_ndcs, height, position, normal,
                          geometric_normal, materials, mask, mesh_id, albedo, bad, row)
 
 
@@ -521,7 +532,9 @@ def _interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_f
         outputs = (mask, mesh_id, albedo)
     bad = np.empty(height, dtype=np.int64)
     if tris.shape[0]:
-        run_items(_interpolate_kernel, height, tid, tris, normals, clip_from_world, eye, width, height, position,
+        # The same expression, operation for operation, as a per-pixel 2 (col + 0.5) / W - 1.
+        x_ndcs = 2.0 * (np.arange(width, dtype=np.float64) + 0.5) / width - 1.0
+        run_items(_interpolate_kernel, height, tid, tris, normals, clip_from_world, eye, x_ndcs, height, position,
                   normal, geometric_normal, materials, mask, mesh_id, albedo, bad)
     else:
         position[:], normal[:], geometric_normal[:] = 0.0, 0.0, 0.0
