@@ -11,7 +11,8 @@ allocations (NumPy reports them with PyTraceMalloc_Track), but not the arrays Nu
 allocates inside kernels (the rasterizer's binning, the PCSS row minima) nor the allocator's
 own overhead; the resident set is what "available memory" is measured against and what the
 out-of-memory killer sees. The peak is reset after the imports and a warm-up render (Linux
-``/proc/self/clear_refs`` = 5, after returning freed heap pages with ``malloc_trim``), so it
+``/proc/self/clear_refs`` = 5, after releasing the recycled buffers of shadowlab.core.pool and
+returning freed heap pages with ``malloc_trim``), so it
 measures the render alone (read as VmHWM, which the reset clears; ``ru_maxrss`` does not);
 the camera sees geometry in every pixel (the estimate counts the
 G-buffer fully covered).
@@ -33,6 +34,7 @@ PROBE = r"""
 import ctypes, gc, json, resource, sys
 import shadowlab as sl
 from shadowlab.core.buffers import scene_memory_bytes
+from shadowlab.core.pool import release
 from shadowlab.core.shading import to_srgb8
 
 W, H, R, technique, kind, subdivisions = sys.argv[1:7]
@@ -60,6 +62,7 @@ render(sl.scene_from_dict(small))  # loads every kernel
 scene = sl.scene_from_dict(doc)
 scene.triangles(), scene.digest
 gc.collect()
+release()  # the warm-up's recycled buffers (shadowlab.core.pool), like the freed heap pages below
 ctypes.CDLL("libc.so.6").malloc_trim(0)
 open("/proc/self/clear_refs", "w").write("5")
 base = int(open("/proc/self/statm").read().split()[1]) * resource.getpagesize()
