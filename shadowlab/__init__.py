@@ -23,6 +23,7 @@ from .core.cascades import Cascades
 from .core.raster import rasterize
 from .core.scene import Camera, Light, Mesh, Scene, build_mesh, load_scene, scene_from_dict
 from .core.engine_filter import EngineFilter, engine_filter, load_preset, load_technique_file, preset_names
+from .core.pool import release as release_buffers
 from .core.shading import shade
 from .core.techniques import visibility
 from .vocab.constants import __version__
@@ -69,4 +70,4 @@ __all__ = ["Camera", "Light", "Mesh", "Scene", "GBuffer", "ShadowMap", "load_sce
            "MeshError", "ParameterError", "ResourceError", "OutputError", "ShadowlabWarning", "__version__",
            "sweep", "tune", "check", "Cascades", "CascadedShadowMap", "CascadeMatrices", "cascade_matrices",
            "render_light", "select_cascades", "EngineFilter", "engine_filter", "load_preset", "load_technique_file",
-           "preset_names"]
+           "preset_names", "release_buffers"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+import shadowlab as sl
 from shadowlab.core import pool
 from shadowlab.core.buffers import render_gbuffer, render_shadow_map
 from shadowlab.demo import demo_scene
@@ -61,3 +62,17 @@ def test_recycled_buffers_give_the_same_passes():
         for name, value in fresh_gb.items():
             np.testing.assert_array_equal(getattr(gb, name), value)
         del gb
+
+
+def test_release_buffers_gives_the_free_memory_back_and_keeps_held_results():
+    scene = demo_scene(width=400, height=300, resolution=512)
+    kept = render_shadow_map(scene)
+    depth = kept.depth.copy()
+    dropped = render_shadow_map(scene)
+    del dropped
+    free = pool.free_bytes()
+    assert free >= 512 * 512 * 4  # the dropped result's maps at least
+    assert sl.release_buffers() == free and pool.free_bytes() == 0
+    np.testing.assert_array_equal(kept.depth, depth)  # a held result is never released or reused
+    render_gbuffer(scene)
+    np.testing.assert_array_equal(kept.depth, depth)
