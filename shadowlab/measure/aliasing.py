@@ -60,6 +60,8 @@ LEGEND_HEIGHT, LEGEND_MIN_WIDTH = 52, 360
 #: pixel is computed by the same expressions, so the result is the same as whole-image arrays
 #: (~2.5x faster at 1280 x 720).
 CHUNK_PIXELS = 16384
+#: Rows per band of :func:`aliasing_picture` (its float64 scratch stays in cache).
+PICTURE_BAND_ROWS = 16
 
 
 # ---------------------------------------------------------------------------------------
@@ -322,11 +324,19 @@ def _colour(t: np.ndarray) -> np.ndarray:
     return np.where(t < 0.0, neutral + (neutral - cold) * t, neutral + (warm - neutral) * t)
 
 
+def _encode8(rgb: np.ndarray) -> np.ndarray:
+    """Linear [0, 1] colours to the picture's uint8 codes (clipped, rounded half up)."""
+    return (np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8)
+
+
 def aliasing_picture(ratio: np.ndarray) -> np.ndarray:
     """aliasing.png: (H + LEGEND_HEIGHT, max(W, LEGEND_MIN_WIDTH), 3) uint8 sRGB.
 
     Each pixel's ratio on a log2 scale from 1/16 (blue) through 1 (grey) to 16 (red),
     clipped at the ends; pixels without a receiver dark grey; under it a labelled colour bar.
+    The ratio is coloured and encoded in bands of PICTURE_BAND_ROWS rows (each pixel by the
+    same expressions as the whole image at once: the same codes, without ~0.1 GB of float64
+    temporaries, whose page faults cost a fresh process ~0.2 s at 1280 x 720).
     """
     # Pillow (imageio's PNG back end) draws the legend's text.
     from PIL import Image, ImageDraw
@@ -334,15 +344,20 @@ def aliasing_picture(ratio: np.ndarray) -> np.ndarray:
     ratio = np.asarray(ratio, dtype=np.float64)
     height, width = ratio.shape
     canvas_w = max(width, LEGEND_MIN_WIDTH)
-    rgb = np.ones((height + LEGEND_HEIGHT, canvas_w, 3))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.log2(ratio) / LOG2_RANGE
-    rgb[:height, :width] = np.where(np.isfinite(t)[..., None], _colour(np.nan_to_num(t)), NO_RECEIVER_RGB)
-    rgb[:height, width:] = NO_RECEIVER_RGB
-    left, right, top = 16, canvas_w - 16, height + 6
+    out = np.empty((height + LEGEND_HEIGHT, canvas_w, 3), dtype=np.uint8)
+    for r0 in range(0, height, PICTURE_BAND_ROWS):
+        rows = slice(r0, min(r0 + PICTURE_BAND_ROWS, height))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = np.log2(ratio[rows]) / LOG2_RANGE
+        out[rows, :width] = _encode8(np.where(np.isfinite(t)[..., None], _colour(np.nan_to_num(t)), NO_RECEIVER_RGB))
+    out[:height, width:] = _encode8(np.array(NO_RECEIVER_RGB))
+    legend = np.ones((LEGEND_HEIGHT, canvas_w, 3))
+    left, right, top = 16, canvas_w - 16, 6
     ramp = np.linspace(-1.0, 1.0, right - left)
-    rgb[top:top + 12, left:right] = _colour(ramp)[None]
-    image = Image.fromarray((np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8))
+    legend[top:top + 12, left:right] = _colour(ramp)[None]
+    out[height:] = _encode8(legend)
+    top += height
+    image = Image.fromarray(out)
     draw = ImageDraw.Draw(image)
     for k in range(-int(LOG2_RANGE), int(LOG2_RANGE) + 1, 2):
         x = left + (k / LOG2_RANGE + 1.0) * 0.5 * (right - left - 1)
