@@ -158,8 +158,10 @@ def _snap_polygon(poly, n, width, height, snapped):
         # Row 0 is the top of the image: window y grows downwards from NDC y = +1.
         fxs[i] = (x_ndc + 1.0) * 0.5 * width
         fys[i] = (1.0 - y_ndc) * 0.5 * height
-        xs[i] = np.int64(np.round(fxs[i] * SUBPIXEL))
-        ys[i] = np.int64(np.round(fys[i] * SUBPIXEL))
+        # round(): llvm.rint (half to even) then the int64 conversion, as np.int64(np.round(v)),
+        # without compiling np.round's decimals branch (0.3 s).
+        xs[i] = round(fxs[i] * SUBPIXEL)
+        ys[i] = round(fys[i] * SUBPIXEL)
         zs[i] = 0.5 * z_ndc + 0.5
 
 
