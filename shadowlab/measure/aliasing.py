@@ -172,7 +172,8 @@ def _texel_footprint(sm, face, mats, pos, normals, mask) -> tuple:
     """:func:`texel_footprint` of the pixels whose ``face`` (int64), float64 ``pos`` and
     ``normals`` and bool ``mask`` are given (any shape (...,)); ``mats``: face_matrices(sm)."""
     res = int(sm.resolution)
-    m = mats[np.maximum(face, 0)]                                   # (..., 4, 4)
+    # One face: its matrix for every pixel (broadcast, the same values as gathering it per pixel).
+    m = mats[0] if mats.shape[0] == 1 else mats[np.maximum(face, 0)]  # (4, 4) or (..., 4, 4)
     g_u, g_v, clip = _gradients_and_clip(pos, m, res, res)
     w = clip[..., 3]
     safe = np.where(w > 0.0, w, 1.0)
