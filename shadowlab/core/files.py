@@ -32,6 +32,7 @@ import glob
 import hashlib
 import io
 import json
+import mmap
 import os
 import re
 import shutil
@@ -223,11 +224,15 @@ def _test_delay() -> None:
 
 
 def _sha256(path) -> str:
-    h = hashlib.sha256()
+    """The SHA-256 of a file, hashed from a read-only mapping in one call: hashlib releases the
+    GIL for the whole file, where a loop of 1 MB reads (a writer thread hashing a 60 MB npz
+    beside threads computing in NumPy) waited for the GIL again at every block."""
     with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+        size = os.fstat(f.fileno()).st_size
+        if size == 0:
+            return hashlib.sha256(b"").hexdigest()
+        with mmap.mmap(f.fileno(), size, access=mmap.ACCESS_READ) as view:
+            return hashlib.sha256(view).hexdigest()
 
 
 def read_manifest(path) -> dict | None:
