@@ -36,8 +36,9 @@ CASCADE_FILES, CASCADE_PICTURE_FILES = ("cascade_index.npy",), ("cascades.png",)
 #: The perspective-aliasing picture (shadowlab.measure.aliasing), one of the pictures.
 PICTURE_FILES += ("aliasing.png",)
 #: Threads that encode, write, fsync and hash the files while the next picture is computed
-#: (shadowlab.core.files.OutputSet): two, so one encodes while the other waits on the disk.
-WRITERS = 2
+#: (shadowlab.core.files.OutputSet): four, so the PNGs are encoded while the two npz archives
+#: (~0.7 s of wall each beside the picture threads, little of it CPU) are still being written.
+WRITERS = 4
 
 
 def render(scene: Scene, technique: str = "hard", overrides: dict | None = None):
