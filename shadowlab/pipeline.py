@@ -19,6 +19,7 @@ from .vocab.constants import __version__
 from .vocab.errors import ParameterError
 from .core.scene import Scene, describe_camera, describe_light
 from .core.buffers import render_gbuffer
+from .core.parallel import thread_count
 from .core.cascaded import CascadedShadowMap, cascade_picture, render_light, select_cascades
 from .core.engine_filter import as_engine_filter
 from .core.techniques import visibility
@@ -88,7 +89,7 @@ def meta_for(scene: Scene, info: dict) -> dict:
         "timings_s": info["timings"],
         "warnings": info["warnings"],
         "environment": {"python": platform.python_version(), "numpy": np.__version__, "numba": numba.__version__,
-                        "threads": numba.get_num_threads(), "machine": platform.machine()},
+                        "threads": thread_count(), "machine": platform.machine()},
     }
 
 

@@ -17,6 +17,7 @@ import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
+from numba.np.ufunc import parallel as numba_parallel
 
 # Ranges per thread: enough to balance uneven items (dense bands, big triangles), few enough
 # that the per-range overhead (a few microseconds) does not count.
@@ -35,6 +36,16 @@ def _pool(threads: int) -> ThreadPoolExecutor:
         return pool
 
 
+def thread_count() -> int:
+    """Numba's thread count for the calling thread (``numba.get_num_threads()``), without
+    launching Numba's own thread pool when nothing has set it: ``numba.set_num_threads``
+    launches the pool first, so before that the count is ``NUMBA_NUM_THREADS``. No kernel here
+    uses Numba's pool, and launching it cost ~30 ms of every command's start."""
+    if getattr(numba_parallel, "_is_initialized", True):
+        return numba.get_num_threads()
+    return numba.config.NUMBA_NUM_THREADS
+
+
 def run_items(kernel, n_items: int, *args) -> None:
     """Run ``kernel(*args, lo, hi)`` over items ``[0, n_items)`` cut into ranges, in parallel.
 
@@ -44,7 +55,7 @@ def run_items(kernel, n_items: int, *args) -> None:
     compiled in this process runs in the calling thread first, so it is compiled (or loaded
     from the cache) once, not by every worker at the same time. Exceptions propagate.
     """
-    threads = numba.get_num_threads()
+    threads = thread_count()
     if n_items <= 0:
         return
     if threads <= 1 or n_items == 1:
