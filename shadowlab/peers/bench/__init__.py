@@ -82,7 +82,7 @@ def run(out_dir, quick: bool = False, scenes=SCENE_NAMES, threads=THREAD_COUNTS,
     out = check_out_path(out_dir)  # created when the results are written
     repeats = repeats if repeats is not None else (QUICK_REPEATS if quick else REPEATS)
     results = {"date": time.strftime("%Y-%m-%d %H:%M"), "quick": quick, "repeats": repeats, "warmup": warmup,
-               "threads": list(threads), "machine": machine_info(), "runs": {}}
+               "threads": list(threads), "machine": machine_info(), "runs": {}, "load": {"start": _load()}}
     t_start = time.perf_counter()
     for n in threads:
         log(f"[bench] scenes at {n} thread(s) ...")
@@ -110,6 +110,7 @@ def run(out_dir, quick: bool = False, scenes=SCENE_NAMES, threads=THREAD_COUNTS,
         n = startup_repeats if startup_repeats is not None else (QUICK_STARTUP_REPEATS if quick else STARTUP_REPEATS)
         results["startup"] = startup_rows(n, log=log)
     results["elapsed_s"] = time.perf_counter() - t_start
+    results["load"]["end"] = _load()
     write_outputs(out, results)
     return results
 
@@ -189,6 +190,14 @@ def run_from_args(args) -> int:
         reference=not args.no_reference, models=args.models, startup_repeats=args.startup_repeats,
         startup_only=args.startup_only, reference_only=args.reference_only)
     return 0
+
+
+def _load():
+    """The 1-minute load average (other jobs on the machine make the times noisy), or None."""
+    try:
+        return round(os.getloadavg()[0], 2)
+    except OSError:
+        return None
 
 
 def main(argv=None) -> int:

@@ -146,6 +146,16 @@ def _per_thread(table: dict, t: str):
     return table.get(t) or table.get(int(t))
 
 
+def _load_sentence(results: dict, machine: dict) -> str:
+    """What the machine's load average was at the start and the end of the run (results.json
+    of older runs have none)."""
+    load = results.get("load") or {}
+    if load.get("start") is None or load.get("end") is None:
+        return "Other jobs on the machine make times noisy: compare the ratios."
+    return (f"Load average (1 minute) {load['start']:.2f} at the start, {load['end']:.2f} at the end, on "
+            f"{machine['cores']} cores: above about 1, other jobs shared the machine and the times are noisy.")
+
+
 def markdown(results: dict, summary: dict) -> str:
     m = results["machine"]
     lines = ["# shadowlab vs Mesa llvmpipe", "",
@@ -156,7 +166,7 @@ def markdown(results: dict, summary: dict) -> str:
               f"round(s); times in ms; ratio = shadowlab / llvmpipe (< 1: shadowlab faster). " if summary["scenes"]
               else "Reference rows only (--reference-only). " if results.get("reference")
               else "Start-up runs only (--startup-only). ")
-             + f"The machine was shared with other jobs, so times are noisy.", ""]
+             + _load_sentence(results, m), ""]
     threads = [str(t) for t in results["threads"]]
     for name, s in summary["scenes"].items():
         lines += _scene_section(name, s, threads)
