@@ -165,6 +165,29 @@ def _snap_polygon(poly, n, width, height, snapped):
         zs[i] = 0.5 * z_ndc + 0.5
 
 
+# Inlined by LLVM where called (a call with its 18 arguments made the write pass 1.2x slower).
+@njit(cache=True, forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+def _store_sub_triangle(subs, s, tri_index, x0, x1, x2, y0, y1, y2, z0, z1, z2, fx0, fx1, fx2, fy0, fy1, fy2):
+    """Write sub-triangle ``s`` of ``subs``: snapped vertices (x, y, int64 subpixels, positive
+    signed area), window depths z and unsnapped window positions (fx, fy, pixels) of its three
+    vertices. The window-depth plane goes through the unsnapped vertices (the snapped ones if
+    those are collinear), in pixel units from vertex 0."""
+    sub_x, sub_y, sub_plane, sub_tri = subs
+    sub_x[s, 0], sub_x[s, 1], sub_x[s, 2] = x0, x1, x2
+    sub_y[s, 0], sub_y[s, 1], sub_y[s, 2] = y0, y1, y2
+    farea = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
+    if farea == 0.0:
+        fx0, fx1, fx2 = x0 / SUBPIXEL, x1 / SUBPIXEL, x2 / SUBPIXEL
+        fy0, fy1, fy2 = y0 / SUBPIXEL, y1 / SUBPIXEL, y2 / SUBPIXEL
+        farea = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
+    sub_plane[s, PLANE_Z0] = z0
+    sub_plane[s, PLANE_DZDX] = ((z1 - z0) * (fy2 - fy0) - (z2 - z0) * (fy1 - fy0)) / farea
+    sub_plane[s, PLANE_DZDY] = ((fx1 - fx0) * (z2 - z0) - (fx2 - fx0) * (z1 - z0)) / farea
+    sub_plane[s, PLANE_X0] = fx0
+    sub_plane[s, PLANE_Y0] = fy0
+    sub_tri[s] = tri_index
+
+
 @njit(cache=True)
 def _emit_fan(snapped, n, tri_index, width, height, subs, start):
     """Write the fan triangles of a snapped polygon (n vertices) that can cover a pixel centre,
@@ -175,7 +198,6 @@ def _emit_fan(snapped, n, tri_index, width, height, subs, start):
     dropped. Returns the number written (or that would be written if ``subs`` is empty).
     """
     xs, ys, zs, fxs, fys = snapped
-    sub_x, sub_y, sub_plane, sub_tri = subs
     count = 0
     for k in range(1, n - 1):
         x0, y0, x1, y1, x2, y2 = xs[0], ys[0], xs[k], ys[k], xs[k + 1], ys[k + 1]
@@ -188,27 +210,11 @@ def _emit_fan(snapped, n, tri_index, width, height, subs, start):
         row_hi = min((max(y0, max(y1, y2)) - HALF_PIXEL) // SUBPIXEL, height - 1)
         if col_lo > col_hi or row_lo > row_hi:
             continue
-        if sub_x.shape[0] > 0:
+        if subs.x.shape[0] > 0:
             s = start + count
             a, b = (k, k + 1) if area > 0 else (k + 1, k)
-            sub_x[s, 0], sub_x[s, 1], sub_x[s, 2] = xs[0], xs[a], xs[b]
-            sub_y[s, 0], sub_y[s, 1], sub_y[s, 2] = ys[0], ys[a], ys[b]
-            # The window-depth plane through the unsnapped vertices (the snapped ones if those
-            # are collinear), in pixel units from vertex 0.
-            z0, z1, z2 = zs[0], zs[a], zs[b]
-            fx0, fx1, fx2 = fxs[0], fxs[a], fxs[b]
-            fy0, fy1, fy2 = fys[0], fys[a], fys[b]
-            farea = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
-            if farea == 0.0:
-                fx0, fx1, fx2 = xs[0] / SUBPIXEL, xs[a] / SUBPIXEL, xs[b] / SUBPIXEL
-                fy0, fy1, fy2 = ys[0] / SUBPIXEL, ys[a] / SUBPIXEL, ys[b] / SUBPIXEL
-                farea = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
-            sub_plane[s, PLANE_Z0] = z0
-            sub_plane[s, PLANE_DZDX] = ((z1 - z0) * (fy2 - fy0) - (z2 - z0) * (fy1 - fy0)) / farea
-            sub_plane[s, PLANE_DZDY] = ((fx1 - fx0) * (z2 - z0) - (fx2 - fx0) * (z1 - z0)) / farea
-            sub_plane[s, PLANE_X0] = fx0
-            sub_plane[s, PLANE_Y0] = fy0
-            sub_tri[s] = tri_index
+            _store_sub_triangle(subs, s, tri_index, xs[0], xs[a], xs[b], ys[0], ys[a], ys[b], zs[0], zs[a], zs[b],
+                                fxs[0], fxs[a], fxs[b], fys[0], fys[a], fys[b])
         count += 1
     return count
 
@@ -238,7 +244,7 @@ def _emit_unclipped(tri, m, width, height, gx, gy, t, subs, slot):
     (63 against 100 ms for the heavy bench scene's million triangles, one thread).
     Returns False, writing nothing, when a vertex is outside a plane or has w <= 0 (the caller
     clips the triangle); marks the slot empty when the triangle covers no pixel centre."""
-    sub_x, sub_y, sub_plane, sub_tri = subs
+    sub_tri = subs.tri
     fx0 = fy0 = fx1 = fy1 = fx2 = fy2 = z0 = z1 = z2 = 0.0
     sx0 = sy0 = sx1 = sy1 = sx2 = sy2 = np.int64(0)
     for i in range(3):
@@ -268,19 +274,7 @@ def _emit_unclipped(tri, m, width, height, gx, gy, t, subs, slot):
         return True
     if area < 0:  # positive signed area: vertices 1 and 2 swapped, as _emit_fan does
         sx1, sx2, sy1, sy2, z1, z2, fx1, fx2, fy1, fy2 = sx2, sx1, sy2, sy1, z2, z1, fx2, fx1, fy2, fy1
-    sub_x[slot, 0], sub_x[slot, 1], sub_x[slot, 2] = sx0, sx1, sx2
-    sub_y[slot, 0], sub_y[slot, 1], sub_y[slot, 2] = sy0, sy1, sy2
-    farea = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
-    if farea == 0.0:
-        fx0, fx1, fx2 = sx0 / SUBPIXEL, sx1 / SUBPIXEL, sx2 / SUBPIXEL
-        fy0, fy1, fy2 = sy0 / SUBPIXEL, sy1 / SUBPIXEL, sy2 / SUBPIXEL
-        farea = (fx1 - fx0) * (fy2 - fy0) - (fx2 - fx0) * (fy1 - fy0)
-    sub_plane[slot, PLANE_Z0] = z0
-    sub_plane[slot, PLANE_DZDX] = ((z1 - z0) * (fy2 - fy0) - (z2 - z0) * (fy1 - fy0)) / farea
-    sub_plane[slot, PLANE_DZDY] = ((fx1 - fx0) * (z2 - z0) - (fx2 - fx0) * (z1 - z0)) / farea
-    sub_plane[slot, PLANE_X0] = fx0
-    sub_plane[slot, PLANE_Y0] = fy0
-    sub_tri[slot] = t
+    _store_sub_triangle(subs, slot, t, sx0, sx1, sx2, sy0, sy1, sy2, z0, z1, z2, fx0, fx1, fx2, fy0, fy1, fy2)
     return True
 
 
