@@ -164,6 +164,8 @@ API_CASES = [
     ("mask vs position shape", 1, gb_with(mask=np.ones((24, 31), bool)), ParameterError, ["GBuffer.position", "(24, 31, 3)"]),
     ("normal list", 1, gb_with(geometric_normal=[[0, 1, 0]]), ParameterError, ["GBuffer.geometric_normal"]),
     ("NaN position on a covered pixel", 1, nan_position, ParameterError, ["row 12, col 16", "not finite"]),
+    ("mesh_watertight not a sequence", 1, sm_with("second_depth", mesh_watertight=3.0), ParameterError,
+     ["mesh_watertight", "sequences"]),
     ("NaN depth texel", 1, map_value("depth", 40, 7, np.nan), ParameterError, ["face 0, row 40", "[0, 1]"]),
     ("second depth above 1", 1, map_value("second_depth", 63, 63, 1.5), ParameterError, ["face 0, row 63"]),
     ("negative linear depth", 1, map_value("linear_depth", 0, 0, -1.0), ParameterError, ["face 0, row 0", ">= 0"]),

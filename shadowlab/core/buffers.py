@@ -107,7 +107,11 @@ class ShadowMap:
         if self.triangle_id is None or self.second_depth is None:
             raise ParameterError("ShadowMap.open_casters needs the triangle_id and second_depth maps "
                                  "(render_shadow_map's maps left them out)")
-        names, watertight = tuple(self.mesh_names), tuple(self.mesh_watertight)
+        try:
+            names, watertight = tuple(self.mesh_names), tuple(self.mesh_watertight)
+        except TypeError:
+            raise ParameterError("ShadowMap.mesh_names and mesh_watertight must be sequences with an entry per "
+                                 "mesh") from None
         mesh_of = np.ascontiguousarray(self.triangle_mesh_id)
         tid = np.asarray(self.triangle_id)
         if len(watertight) != len(names) or mesh_of.ndim != 1 or mesh_of.dtype.kind not in "iu" or \
