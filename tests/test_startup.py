@@ -249,6 +249,35 @@ def test_the_demo_command_imports_only_what_a_render_needs():
     assert proc.stdout.strip() == "[]"
 
 
+def test_a_demo_does_not_import_scipy_linalg_and_numba_still_finds_blas(tmp_path):
+    # Numba's BLAS probe imports scipy.linalg (0.2 s); the CLI imports numba.np.arraymath
+    # with it failing, and Numba's own np.dot / np.linalg still load BLAS when a kernel needs them.
+    code = textwrap.dedent(f"""
+        import sys
+        import numpy as np
+        from numba import njit
+        from shadowlab import cli
+        assert cli.main(["demo", "--out", {str(tmp_path / "out")!r}]) == 0
+        print("scipy.linalg" in sys.modules)
+        a = np.arange(12.0).reshape(3, 4)
+        dot = njit(lambda x, y: np.dot(x, y))(a, a.T)
+        print(np.array_equal(dot, a @ a.T), "scipy.linalg" in sys.modules)
+    """)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
+                          env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache")))
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split()[-3:] == ["False", "True", "True"]
+
+
+def test_the_library_leaves_numba_s_blas_probe_alone():
+    code = ("import sys; import shadowlab; from shadowlab.core.buffers import render_gbuffer; "
+            "from shadowlab.demo import demo_scene; render_gbuffer(demo_scene(width=32, height=24)); "
+            "import numba.np.arraymath as m; print(m._HAVE_BLAS)")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "True"
+
+
 def test_the_package_s_lazy_names_are_the_functions():
     import shadowlab as sl
     from shadowlab.checking import check

@@ -79,8 +79,35 @@ def command_of(argv) -> str | None:
     return None
 
 
+#: The module Numba's ``numba.np.arraymath`` imports, at its own import, to learn whether a
+#: BLAS is there; that imports all of ``scipy.linalg`` (0.2 s, a tenth of a warm demo).
+NUMBA_BLAS_PROBE = "scipy.linalg.cython_blas"
+
+
+def import_numba_arraymath_without_blas_probe() -> None:
+    """Import ``numba.np.arraymath`` with its BLAS probe failing at once.
+
+    Numba loads that module at the first kernel it compiles or loads from the cache. Its
+    probe's answer only picks how its ``np.correlate`` / ``np.convolve`` take inner products
+    (a plain loop instead of BLAS); shadowlab's kernels use neither, and Numba's linear
+    algebra (``np.dot``, ``np.linalg``) still finds BLAS itself when a kernel needs it. The
+    CLI owns its process, so it does this once at start; the library (``import shadowlab``)
+    leaves Numba alone. A ``None`` in sys.modules makes that import raise ImportError before
+    its parent packages are imported.
+    """
+    if "numba.np.arraymath" in sys.modules or NUMBA_BLAS_PROBE in sys.modules:
+        return
+    sys.modules[NUMBA_BLAS_PROBE] = None
+    try:
+        importlib.import_module("numba.np.arraymath")
+    finally:
+        if sys.modules.get(NUMBA_BLAS_PROBE, 0) is None:
+            del sys.modules[NUMBA_BLAS_PROBE]
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    import_numba_arraymath_without_blas_probe()
     parser = build_parser(command_of(argv))
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
