@@ -6,7 +6,8 @@ light and camera passes' kernels first, then the technique's. :func:`start` hand
 technique to a helper process (:func:`run_helper`, a new ``python``) that runs it on the
 same light and a tiny camera over an *empty* scene: nothing is drawn, so that process
 compiles no rasterizer, only the camera pass's interpolation (on one triangle covering no
-pixel), the technique's kernels and the buffer checks, which it writes to the cache.
+pixel), the technique's kernels, the buffer checks, the shading and the pictures' encoders,
+which it writes to the cache.
 Meanwhile this process compiles and runs the light pass; :func:`finish` then waits for the
 helper, and the rest loads from the cache. Both cores compile.
 
@@ -29,7 +30,7 @@ import numpy as np
 from .core import raster
 from .core.buffers import _interpolate, render_gbuffer, render_shadow_map
 from .core.scene import Scene
-from .core.shading import shade
+from .core.shading import depth_to_gray8, shade, to_srgb8
 from .core.techniques import visibility
 
 HELPER = "import sys; from shadowlab.compile_ahead import run_helper; run_helper(sys.stdin.buffer)"
@@ -88,13 +89,17 @@ def _compile_interpolation(scene: Scene) -> None:
 
 
 def run_helper(stream) -> None:
-    """The helper: the camera pass's interpolation, then the technique (and shading) on the
-    empty scene read from ``stream``."""
+    """The helper: the camera pass's interpolation, then the technique, the shading and the
+    pictures' encoders (on the types write_render gives them) on the empty scene read from
+    ``stream``."""
     scene, technique, params, faces = pickle.load(stream)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         _compile_interpolation(scene)
         gb = render_gbuffer(scene)
         vis = visibility(gb, render_shadow_map(scene, faces=faces), technique, **params)
-        shade(scene, gb, vis)
+        image = shade(scene, gb, vis)
+        for values in (image, gb.position.astype(np.float64)):
+            to_srgb8(values)
+        depth_to_gray8(np.array([0.25, 0.5], dtype=gb.depth.dtype))  # drawn depths: both its kernels
 

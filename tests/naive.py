@@ -164,3 +164,39 @@ def naive_pcf_box(gb, sm, size, bias):
                         results.append(1.0)
             vis[row, col] = np.mean(results)
     return vis
+
+
+# ---------------------------------------------------------------------------------------
+# Shading and picture encoding, as whole-array NumPy expressions (the kernels of
+# shadowlab.core.shading must give the same bits)
+
+
+def naive_shade(light, gb, vis, ambient, background):
+    """albedo * (ambient + intensity * max(n.l, 0) * vis) in float64, ``background`` off the
+    mask, rounded to float32; l the unit vector towards the light (np.linalg.norm)."""
+    p = np.asarray(gb.position).astype(np.float64)
+    if light.type == "directional":
+        _, _, forward = light.basis()
+        l_dir = np.broadcast_to(-forward, p.shape).astype(np.float64)
+    else:
+        to_light = np.asarray(light.position, dtype=np.float64) - p
+        length = np.linalg.norm(to_light, axis=-1, keepdims=True)
+        l_dir = to_light / np.where(length > 0, length, 1.0)
+    with np.errstate(invalid="ignore", over="ignore"):
+        n_dot_l = np.clip(np.sum(gb.normal * l_dir, axis=-1), 0.0, None)
+        radiance = float(ambient) + float(light.intensity) * n_dot_l * np.asarray(vis)
+        image = gb.albedo * radiance[..., None]
+    image[~gb.mask] = background
+    return image.astype(np.float32)
+
+
+def naive_depth_to_gray8(depth, empty=1.0):
+    """Drawn depths (finite, != empty) stretched to round(220 (d - lo) / span), 255 elsewhere."""
+    d = np.asarray(depth, dtype=np.float64)
+    drawn = np.isfinite(d) & (d != empty)
+    if not drawn.any():
+        return np.full(d.shape, 255, dtype=np.uint8)
+    lo, hi = d[drawn].min(), d[drawn].max()
+    span = hi - lo if hi > lo else 1.0
+    with np.errstate(invalid="ignore", over="ignore"):
+        return np.where(drawn, np.round(220.0 * (d - lo) / span), 255.0).astype(np.uint8)

@@ -12,6 +12,7 @@ from shadowlab.core.scene import Light
 from shadowlab.core.shading import AMBIENT, BACKGROUND_RGB, depth_to_gray8, light_directions, shade, to_srgb8
 from shadowlab.vocab.errors import ParameterError
 
+from naive import naive_depth_to_gray8, naive_shade
 from scenes import synthetic_gbuffer
 
 SETTINGS = settings(max_examples=40, deadline=None)
@@ -245,3 +246,78 @@ def test_depth_to_gray8_empty_value_and_all_empty():
     np.testing.assert_array_equal(depth_to_gray8(lin, empty=np.inf), [[255, 0, 220], [110, 255, 0]])
     # With another empty value, 1.0 is a drawn depth.
     np.testing.assert_array_equal(depth_to_gray8(np.array([0.0, 1.0, 5.0]), empty=5.0), [0, 220, 255])
+
+
+# ---------------------------------------------------------------------------------------
+# The kernels against the NumPy expressions (tests/naive.py), bit for bit
+
+
+def _bits_equal(a, b):
+    return a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a.view(np.uint8), b.view(np.uint8))
+
+
+@pytest.fixture(scope="module")
+def demo_buffers():
+    from shadowlab.core.buffers import render_gbuffer, render_shadow_map
+    from shadowlab.core.techniques import visibility
+    from shadowlab.demo import demo_scene
+
+    scene = demo_scene(width=320, height=180, resolution=512)
+    gb, sm = render_gbuffer(scene), render_shadow_map(scene)
+    return scene, gb, sm, visibility(gb, sm, "pcf")
+
+
+@pytest.mark.parametrize("kind", ["spot", "directional", "point"])
+def test_shade_is_the_numpy_formula_bit_for_bit_on_the_demo(demo_buffers, kind):
+    scene, gb, _, vis = demo_buffers
+    light = make_light(kind, scene.light.position, scene.light.target, intensity=0.8)
+    expected = naive_shade(light, gb, vis, AMBIENT, BACKGROUND_RGB)
+    assert _bits_equal(shade(_Scene(light), gb, vis), expected)
+
+
+@SETTINGS
+@given(kinds, st.integers(1, 300), st.integers(0, 2 ** 31), st.sampled_from([np.float32, np.float64, bool]))
+def test_shade_is_the_numpy_formula_bit_for_bit_on_random_buffers(kind, n, seed, vis_dtype):
+    rng = np.random.default_rng(seed)
+    gb = random_gbuffer(rng, n)
+    gb.position[0, rng.uniform(size=n) < 0.1] = (2.0, 3.0, 1.0)  # at the light: zero length
+    gb.normal[0, rng.uniform(size=n) < 0.1] *= -1.0
+    vis = (rng.uniform(size=(1, n)) < 0.5) if vis_dtype is bool else rng.uniform(0, 1, (1, n)).astype(vis_dtype)
+    light = make_light(kind, (2.0, 3.0, 1.0), intensity=float(rng.uniform(0.1, 3.0)))
+    ambient = float(rng.uniform(0, 1))
+    assert _bits_equal(shade(_Scene(light), gb, vis, ambient=ambient),
+                       naive_shade(light, gb, vis, ambient, BACKGROUND_RGB))
+
+
+def test_shade_names_the_first_band_with_bad_visibility_or_a_non_finite_pixel():
+    rng = np.random.default_rng(3)
+    points = rng.uniform(-1, 1, (200, 3))
+    gb = synthetic_gbuffer(points, unit(rng.normal(size=(200, 3))))
+    for name in ("position", "normal", "albedo", "mask"):
+        setattr(gb, name, getattr(gb, name).reshape((200, 1) + getattr(gb, name).shape[2:]))
+    light = make_light("spot", (2.0, 3.0, 1.0))
+    vis = np.ones((200, 1), np.float32)
+    vis[150, 0] = np.nan
+    with pytest.raises(ParameterError, match=r"rows 128\.\.191 are not"):
+        shade(_Scene(light), gb, vis)
+    vis[150, 0] = 1.0
+    gb.albedo[70, 0, 1] = np.inf
+    with pytest.raises(ParameterError, match=r"not finite on a covered pixel of rows 64\.\.127"):
+        shade(_Scene(light), gb, vis)
+    vis[5, 0] = 1.5  # an earlier band: named first
+    with pytest.raises(ParameterError, match=r"rows 0\.\.63 are not"):
+        shade(_Scene(light), gb, vis)
+    gb.mask[70, 0] = False  # not covered: its colour is the background's
+    vis[5, 0] = 1.0
+    assert shade(_Scene(light), gb, vis)[70, 0].tolist() == np.float32(BACKGROUND_RGB).tolist()
+
+
+def test_depth_to_gray8_is_the_numpy_stretch_bit_for_bit(demo_buffers):
+    _, gb, sm, _ = demo_buffers
+    rng = np.random.default_rng(5)
+    cases = [(sm.depth[0], 1.0), (gb.depth, 1.0), (gb.linear_depth, np.inf),
+             (rng.uniform(0, 1, 200_001), 1.0), (rng.uniform(0, 1, 200_001).astype(np.float32), 0.5),
+             (np.array([np.nan, 0.2, np.inf, 0.7, 0.45, -np.inf]), 1.0), (np.full(7, 0.25), 1.0),
+             (np.arange(10, dtype=np.int64), 3), (np.zeros(0), 1.0)]
+    for depth, empty in cases:
+        assert _bits_equal(depth_to_gray8(depth, empty=empty), naive_depth_to_gray8(depth, empty)), (depth.dtype, empty)
