@@ -171,3 +171,22 @@ def test_imports_and_help_without_moderngl():
 
 def test_markdown_table_helper():
     assert report.md_table(["a", "b"], [[1, "x"], ["", 2]]) == ["| a | b |", "|---|---|", "| 1 | x |", "|  | 2 |"]
+
+
+def test_startup_children_use_python_s_default_bytecode_cache(tmp_path, monkeypatch):
+    # A user's Python writes and reads .pyc files; the start-up rows must not pay for a
+    # PYTHONDONTWRITEBYTECODE that the benchmark machine sets (0.17 s of shadowlab's modules).
+    from shadowlab.peers.bench import startup
+
+    seen = {}
+
+    def fake_run(cmd, env, **kwargs):
+        seen.update(env)
+        Path(cmd[3]).write_text(json.dumps({"status": 0, "compiles": [["k", 1.0, 1.0]], "cpu_s": 2.0}))
+        return subprocess.CompletedProcess(cmd, 0, "", "")
+
+    monkeypatch.setenv(startup.NO_BYTECODE_ENV, "1")
+    monkeypatch.setattr(startup.subprocess, "run", fake_run)
+    row = startup._run_demo([], str(tmp_path / "cache"), tmp_path / "out", tmp_path / "record.json")
+    assert startup.NO_BYTECODE_ENV not in seen and seen["NUMBA_CACHE_DIR"] == str(tmp_path / "cache")
+    assert row["compile_cpu_s"] == 1.0

@@ -8,6 +8,14 @@ its own ``python`` process, as a user would type them:
 3. ``shadowlab demo -t pcss``, then ``-t vsm`` -- the first use of another technique (the
    passes are cached, the technique's kernels compile).
 
+The children run with Python's default bytecode cache: ``PYTHONDONTWRITEBYTECODE`` is
+removed from their environment (the machines these benchmarks ran on set it), so the first
+run writes shadowlab's ``.pyc`` files and the later ones read them, as on a user's machine
+(``pip install`` byte-compiles a regular install; an editable one writes them at its first
+command). With the variable set, every command compiles shadowlab's ~50 modules from source
+again (~0.17 s on the 2-core EPYC). ``bytecode_cache_env`` in the results says whether the
+parent had it set.
+
 Measured per run: the process's wall time (interpreter start to exit, what the user waits),
 its CPU time, and the CPU seconds of each top-level Numba compile (``numba:compile``
 events; CPU-bound, so comparable across a loaded machine where wall times are not). The
@@ -29,6 +37,8 @@ from .timing import median
 #: Seconds of wall time (issue 15): a cold demo, the first use of another technique, a warm demo.
 STARTUP_TARGETS = {"cold_demo": 10.0, "first_technique": 3.0, "warm_demo": 1.5}
 STARTUP_REPEATS, QUICK_STARTUP_REPEATS = 3, 1
+#: The variable that stops Python writing .pyc files (removed for the children).
+NO_BYTECODE_ENV = "PYTHONDONTWRITEBYTECODE"
 #: The runs of one repeat, in order: (label, extra demo arguments, target key).
 STARTUP_RUNS = (("cold demo", [], "cold_demo"), ("warm demo", [], "warm_demo"),
                 ("first pcss", ["-t", "pcss"], "first_technique"), ("first vsm", ["-t", "vsm"], "first_technique"))
@@ -60,6 +70,7 @@ sys.exit(status)
 
 def _run_demo(args: list, cache: str, out: Path, record: Path) -> dict:
     env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+    env.pop(NO_BYTECODE_ENV, None)  # the default bytecode cache (module docstring)
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", _CHILD, str(record), "demo", "--out", str(out)] + args, env=env,
                           capture_output=True, text=True)
@@ -97,7 +108,8 @@ def startup_rows(repeats: int = STARTUP_REPEATS, log=print) -> dict:
                 per_kernel.setdefault(name, []).append(cpu)
         medians[label]["compile_cpu_by_kernel_s"] = {k: median(c) for k, c in
                                                     sorted(per_kernel.items(), key=lambda kv: -median(kv[1]))}
-    return {"repeats": repeats, "runs": runs, "medians": medians}
+    return {"repeats": repeats, "runs": runs, "medians": medians,
+            "bytecode_cache_env": {NO_BYTECODE_ENV: os.environ.get(NO_BYTECODE_ENV), "children": "removed"}}
 
 
 def startup_markdown(st: dict, md_table) -> list:
@@ -106,7 +118,10 @@ def startup_markdown(st: dict, md_table) -> list:
     lines = ["## Start-up (fresh processes, empty then populated Numba cache)", "",
              f"`shadowlab demo` (1280x720, 2048^2 map, hard), each run its own process; medians of {st['repeats']} "
              f"repeat(s), each with a new empty NUMBA_CACHE_DIR. Compile CPU: the CPU seconds of the top-level "
-             f"Numba compiles (comparable on a loaded machine; wall times are not).", ""]
+             f"Numba compiles (comparable on a loaded machine; wall times are not). Python's default bytecode "
+             f"cache: {NO_BYTECODE_ENV} removed for the runs"
+             + (f" (this machine sets it to {st['bytecode_cache_env'][NO_BYTECODE_ENV]!r})"
+                if (st.get("bytecode_cache_env") or {}).get(NO_BYTECODE_ENV) else "") + ".", ""]
     rows = []
     for label, m in st["medians"].items():
         rows.append([label, f"{m['wall_s']:.2f} s", f"{m['cpu_s']:.2f} s", f"{m['compile_cpu_s']:.2f} s",
