@@ -365,7 +365,7 @@ def _caster_meshes(triangle_id, second_depth, triangle_mesh_id, n_meshes):
     return casters, False
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, x_ndcs, height,
                      position, normal, geometric_normal, materials, mask, mesh_id, albedo, bad, row):
     """Row ``row`` of :func:`_interpolate_kernel`: perspective-correct attributes of the
@@ -553,7 +553,7 @@ def _interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_f
     return (position, normal, geometric_normal) + outputs
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _material_row(tri_id, triangle_mesh_id, albedos, mask, mesh_id, albedo, row):
     """Coverage mask, mesh id and albedo of each pixel of ``row`` from its triangle id (-1 / 0 on
     background)."""

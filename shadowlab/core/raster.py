@@ -100,7 +100,7 @@ def _edge_span(py, ax, ay, dx, dy, threshold, inv_dy, col_lo, col_hi, width):
     return col_lo, min(col_hi, c)
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _linear_from_window(d, m22, m23, m32, m33):
     """Distance along the view axis (-z_view) of window depth ``d`` under a GL projection."""
     z_ndc = 2.0 * d - 1.0
@@ -108,7 +108,7 @@ def _linear_from_window(d, m22, m23, m32, m33):
     return -z_view
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _raster_band(band, band_rows, items, start, stop, subs, target, band_id, depth_coeffs):
     """Rasterize the sub-triangles ``items[start:stop]`` into the rows of one band of ``target``
     (a RasterResult); ``depth_coeffs`` = (P22, P23, P32, P33) of the projection turn window

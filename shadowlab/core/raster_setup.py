@@ -66,7 +66,7 @@ def sub_triangles(n: int) -> SubTriangles:
                         np.empty((n, 5), dtype=np.float64), np.empty(n, dtype=np.int32))
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _clip_triangle(tri, m, gx, gy, buf_a, buf_b):
     """Clip one world-space triangle in homogeneous clip space; returns the vertex count.
 
@@ -142,7 +142,7 @@ def _clip_triangle(tri, m, gx, gy, buf_a, buf_b):
     return n  # six planes, alternating buffers: the last one wrote into buf_a
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _snap_polygon(poly, n, width, height, snapped):
     """Perspective divide + viewport transform of a clipped polygon (n vertices) into ``snapped``.
 
@@ -188,7 +188,7 @@ def _store_sub_triangle(subs, s, tri_index, x0, x1, x2, y0, y1, y2, z0, z1, z2, 
     sub_tri[s] = tri_index
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _emit_fan(snapped, n, tri_index, width, height, subs, start):
     """Write the fan triangles of a snapped polygon (n vertices) that can cover a pixel centre,
     from slot ``start`` of ``subs``.
@@ -219,7 +219,7 @@ def _emit_fan(snapped, n, tri_index, width, height, subs, start):
     return count
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _trivially_inside(tri, m, gx, gy):
     """True when all three vertices are inside every clipping plane (no clipping needed)."""
     for i in range(3):
@@ -278,7 +278,7 @@ def _emit_unclipped(tri, m, width, height, gx, gy, t, subs, slot):
     return True
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _setup_chunk(triangles, clip_from_world, width, height, gx, gy, counts, offsets, subs, count_only, chunk, poly,
                  scratch, snapped):
     """Triangles ``chunk * SETUP_CHUNK`` up to the next chunk of :func:`setup_kernel`, with its
@@ -327,7 +327,7 @@ def setup_chunks(n_tris: int) -> int:
     return (n_tris + SETUP_CHUNK - 1) // SETUP_CHUNK
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _band_range(sub_y, s, height, band_rows):
     """(first, last) band whose rows' centres sub-triangle s covers; first > last if none."""
     ymin = min(sub_y[s, 0], min(sub_y[s, 1], sub_y[s, 2]))
@@ -340,7 +340,7 @@ def _band_range(sub_y, s, height, band_rows):
     return r0 // band_rows, r1 // band_rows
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _bin_chunk(sub_y, sub_tri, height, band_rows, c, chunk_count, chunk_fill, items):
     """Chunk c of the binning: with an empty ``items``, count into ``chunk_count[c, b]`` the
     sub-triangles overlapping band b; else write them from ``chunk_fill[c, b]`` on."""

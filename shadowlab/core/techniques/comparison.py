@@ -36,7 +36,7 @@ class ComparisonSettings(NamedTuple):
     reversed_z: bool
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _compare_off_face(depth_map, light, r, u, v, bias, use_plane, reversed_z):
     """``_compare`` for a tap off the receiver's face: lit off a spot/directional map, the
     neighbouring face of a cube map (with the receiver's depth in that face)."""

@@ -69,7 +69,7 @@ def chebyshev_upper_bound(mean, second, t, min_variance, bleed):
     return min(max((p - bleed) / (1.0 - bleed), 0.0), 1.0)
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _expect_cubic(b1, b2, b3, a, b, c):
     """E[(x - a)(x - b)(x - c)] of a distribution with moments (1, b1, b2, b3)."""
     return b3 - (a + b + c) * b2 + (a * b + a * c + b * c) * b1 - a * b * c

@@ -35,7 +35,7 @@ class DepthPyramid(NamedTuple):
     side: np.ndarray
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _max_keeping_nan(hi, z):
     """max(hi, z), NaN as soon as either is NaN."""
     if hi != hi:
@@ -81,7 +81,7 @@ def _reduce_level(src_low, src_high, src_start, src_side, dst_low, dst_high, dst
                 dst_low[k0 + full], dst_high[k0 + full] = lo, hi
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _min_ignoring_nan(lo, a):
     """min(lo, a), a NaN ``a`` ignored (``lo`` is never NaN)."""
     return a if a < lo else lo
