@@ -6,7 +6,8 @@ light and camera passes' kernels first, then the technique's. :func:`start` hand
 technique to a helper process (:func:`run_helper`, a new ``python``) that runs it on the
 same light and a tiny camera over an *empty* scene: nothing is drawn, so that process
 compiles no rasterizer, only the camera pass's interpolation (on one triangle covering no
-pixel), the technique's kernels and the buffer checks, which it writes to the cache.
+pixel), the technique's kernels and the buffer checks, which it writes to the cache (and
+the aliasing picture's kernels, shadowlab.measure.aliasing_kernels).
 Meanwhile this process compiles and runs the light pass; :func:`finish` then waits for the
 helper, and the rest loads from the cache. Both cores compile.
 
@@ -31,6 +32,7 @@ from .core.buffers import _interpolate, render_gbuffer, render_shadow_map
 from .core.scene import Scene
 from .core.shading import shade
 from .core.techniques import visibility
+from .measure.aliasing import aliasing_map, aliasing_picture
 
 HELPER = "import sys; from shadowlab.compile_ahead import run_helper; run_helper(sys.stdin.buffer)"
 # Seconds to wait for the helper: far beyond any compile (a cold technique takes ~10 s).
@@ -89,12 +91,15 @@ def _compile_interpolation(scene: Scene) -> None:
 
 def run_helper(stream) -> None:
     """The helper: the camera pass's interpolation, then the technique (and shading) on the
-    empty scene read from ``stream``."""
+    empty scene read from ``stream``, then the aliasing picture's two kernels (render
+    --pictures and the demo: ~1.9 s of compile CPU, last, as the main process needs them last)."""
     scene, technique, params, faces = pickle.load(stream)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         _compile_interpolation(scene)
         gb = render_gbuffer(scene)
-        vis = visibility(gb, render_shadow_map(scene, faces=faces), technique, **params)
+        sm = render_shadow_map(scene, faces=faces)
+        vis = visibility(gb, sm, technique, **params)
         shade(scene, gb, vis)
+        aliasing_picture(aliasing_map(gb, sm))
 

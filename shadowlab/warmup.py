@@ -25,6 +25,7 @@ from .core.scene import scene_from_dict
 from .core.buffers import render_gbuffer, render_shadow_map
 from .core.techniques import visibility
 from .core.shading import shade
+from .measure.aliasing import aliasing_map, aliasing_picture
 
 LIGHTS = (
     {"type": "spot", "position": [1.0, 3.0, 1.0], "target": [0.0, 0.0, 0.0], "resolution": 16, "size": 0.2},
@@ -51,6 +52,7 @@ KERNEL_GROUPS = {
     "shadowlab.core.techniques.engine": "the engine-filter lookup",
     "shadowlab.core.techniques.engine_pcss": "the engine-filter pcss",
     "shadowlab.measure": "the ray-traced reference",
+    "shadowlab.measure.aliasing_kernels": "the aliasing picture",
 }
 
 
@@ -156,7 +158,7 @@ def warmup_steps() -> list:
         for kernel in PCF_KERNELS:
             steps.append((f"{kind}: pcf {kernel}", lambda s=state, k=kernel: _technique(s, "pcf", kernel=k)))
         steps.append((f"{kind}: engine filters", lambda s=state: _engines(s)))
-        steps.append((f"{kind}: open casters, shading", lambda s=state: _finish(s)))
+        steps.append((f"{kind}: open casters, shading, aliasing picture", lambda s=state: _finish(s)))
     return steps
 
 
@@ -178,6 +180,7 @@ def _engines(state):
 def _finish(state):
     _ = state["sm"].open_casters
     shade(state["scene"], state["gb"], state["vis"])
+    aliasing_picture(aliasing_map(state["gb"], state["sm"]))  # render --pictures, the demo
 
 
 def warmup(progress: bool = False) -> float:

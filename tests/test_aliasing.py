@@ -6,8 +6,11 @@ import math
 import numpy as np
 import pytest
 
+from naive_aliasing import naive_aliasing_map, naive_aliasing_picture, whole_image_aliasing_map
 from shadowlab.core.buffers import ShadowMap, render_gbuffer, render_shadow_map
+from shadowlab.core.cascaded import render_light, select_cascades
 from shadowlab.core.scene import scene_from_dict
+from shadowlab.demo import demo_scene_dict
 from shadowlab.measure import aliasing, metrics
 from shadowlab.vocab.errors import ParameterError
 from shadowlab.vocab.transforms import look_at, ortho
@@ -262,3 +265,95 @@ def test_render_pictures_writes_the_aliasing_picture_of_its_buffers(tmp_path):
     gb, sm = buffers(scene)
     expected = aliasing.aliasing_picture(aliasing.aliasing_map(gb, sm))
     assert np.array_equal(iio.imread(tmp_path / "out" / "aliasing.png"), expected)
+
+
+# ---------------------------------------------------------------------------------------
+# The kernels against the NumPy formulas they replaced (tests/naive_aliasing.py), bit for bit
+
+
+def same_bits(a, b):
+    """Equal float64 arrays, NaN where NaN, the same bits elsewhere (the sign of zero included)."""
+    return a.shape == b.shape and a.dtype == b.dtype == np.float64 and np.array_equal(a.view(np.uint64),
+                                                                                      b.view(np.uint64))
+
+
+def demo_with(light=None, width=160, height=90, resolution=256):
+    doc = demo_scene_dict(width=width, height=height, resolution=resolution)
+    if light is not None:
+        doc["light"] = light
+    return scene_from_dict(doc)
+
+
+DEMO_LIGHTS = {
+    "spot": None,
+    # The cube's six faces; the floor's edge and the background have no receiver.
+    "point": {"type": "point", "position": [-1.0, 2.5, 1.5], "near": 0.2, "far": 30, "resolution": 128},
+    # A map smaller than the floor: covered pixels outside it have no receiver.
+    "directional": {"type": "directional", "position": [-4.0, 7.0, 3.0], "target": [0, 0, 0], "up": [0, 1, 0],
+                    "half_extent": 3.0, "near": 1.0, "far": 30.0, "resolution": 256},
+    "cascaded": {"type": "directional", "position": [-4.0, 7.0, 3.0], "target": [0, 0, 0], "up": [0, 1, 0],
+                 "half_extent": 8.0, "near": 1.0, "far": 30.0, "resolution": 128,
+                 # Two of the three cascades are seen; covered pixels beyond 12 are in none.
+                 "cascades": {"count": 3, "split": "pssm", "lambda": 0.0, "max_distance": 12}},
+}
+
+
+@pytest.mark.parametrize("light", sorted(DEMO_LIGHTS))
+def test_kernel_ratio_is_the_numpy_ratio_bit_for_bit(light):
+    scene = demo_with(DEMO_LIGHTS[light])
+    gb, sm = render_gbuffer(scene), render_light(scene)
+    ci = select_cascades(gb, sm).index if light == "cascaded" else None
+    ratio = aliasing.aliasing_map(gb, sm, ci)
+    reference = naive_aliasing_map(gb, sm, ci)
+    assert same_bits(ratio, reference)
+    assert same_bits(ratio, whole_image_aliasing_map(gb, sm, ci))
+    finite = np.isfinite(ratio)
+    # Receivers, covered pixels without one, and background: every branch is exercised.
+    assert finite.sum() > 0.1 * ratio.size and (gb.mask & ~finite).sum() > 50 and (~gb.mask).sum() > 50
+    if light == "point":
+        assert set(np.unique(aliasing.pixel_faces(gb, sm)[finite])) >= {1, 3, 4, 5}
+    if light == "cascaded":
+        assert len(np.unique(ci[finite])) >= 2 and (ci[gb.mask] < 0).sum() > 50
+    assert np.array_equal(aliasing.aliasing_picture(ratio), naive_aliasing_picture(ratio))
+
+
+def test_kernel_ratio_with_hand_made_cascades_and_no_cascade_pixels():
+    gb, _ = buffers(floor_scene(ortho_down(), camera_height=3.0))
+    sm = two_cascades()
+    ci = np.zeros(gb.mask.shape, np.int8)
+    ci[:, W // 3:] = 1
+    ci[::3] = -1
+    assert same_bits(aliasing.aliasing_map(gb, sm, ci), naive_aliasing_map(gb, sm, ci))
+    assert same_bits(aliasing.aliasing_map(gb, sm, ci.astype(np.int64)), naive_aliasing_map(gb, sm, ci))
+
+
+@pytest.mark.slow
+def test_kernel_ratio_and_picture_of_the_demo_are_the_numpy_ones():
+    scene = scene_from_dict(demo_scene_dict())
+    gb, sm = render_gbuffer(scene), render_light(scene)
+    ratio = aliasing.aliasing_map(gb, sm)
+    assert same_bits(ratio, naive_aliasing_map(gb, sm))
+    assert np.array_equal(aliasing.aliasing_picture(ratio), naive_aliasing_picture(ratio))
+
+
+@pytest.mark.parametrize("shape", [(37, 500), (5, 3), (1, 1)])
+def test_picture_kernel_is_the_numpy_picture_on_every_kind_of_value(shape):
+    rng = np.random.default_rng(7)
+    ratio = np.exp2(rng.uniform(-6.0, 6.0, shape))  # inside and outside the colour range
+    specials = np.array([np.nan, np.inf, -np.inf, 0.0, -0.0, -1.0, 1.0, 16.0, 1 / 16.0, 5e-324, 1e308])
+    flat = ratio.reshape(-1)
+    picks = rng.random(flat.size) < 0.3
+    flat[picks] = rng.choice(specials, size=int(picks.sum()))
+    assert np.array_equal(aliasing.aliasing_picture(ratio), naive_aliasing_picture(ratio))
+
+
+def test_kernel_ratio_of_a_float64_gbuffer_is_the_numpy_ratio():
+    """A G-buffer made by hand in float64 (not float32 values): read as float64, as NumPy does."""
+    import dataclasses
+
+    scene = demo_with(DEMO_LIGHTS["spot"], width=48, height=32, resolution=64)
+    gb, sm = render_gbuffer(scene), render_light(scene)
+    rng = np.random.default_rng(3)
+    gb = dataclasses.replace(gb, position=gb.position + rng.normal(0.0, 1e-3, gb.position.shape),
+                             geometric_normal=gb.geometric_normal.astype(np.float64) * (1 + 1e-9))
+    assert same_bits(aliasing.aliasing_map(gb, sm), naive_aliasing_map(gb, sm))

@@ -39,11 +39,13 @@ the ratio with a log-scale colour map and a legend (``render --pictures``: alias
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from ..vocab.constants import LIGHT_TYPE_CODES, POINT
+from ..vocab.constants import DIRECTIONAL, LIGHT_TYPE_CODES, POINT
 from ..vocab.errors import ParameterError
+from .aliasing_kernels import CASCADE, CUBE_FACE, ONE_FACE, colour_codes, ratio_map
 from .masks import DARK_THRESHOLD, cube_faces, dilate, shadow_boundary, to_light, valid_pixels
 from .metrics import EDGE_BAND_PX
 #: The picture's colour range: log2 of the ratio clipped to [-LOG2_RANGE, LOG2_RANGE] (1/16 .. 16).
@@ -55,13 +57,6 @@ COLD, NEUTRAL, WARM = (0.230, 0.299, 0.754), (0.865, 0.865, 0.865), (0.706, 0.01
 NO_RECEIVER_RGB = (0.25, 0.25, 0.25)
 #: Height in pixels of the legend band under the picture; the picture is at least this wide.
 LEGEND_HEIGHT, LEGEND_MIN_WIDTH = 52, 360
-#: Covered pixels per step of :func:`aliasing_map`: its float64 temporaries (a 4 x 4 matrix
-#: per pixel among them) stay in cache, and uncovered pixels (no receiver) are skipped; every
-#: pixel is computed by the same expressions, so the result is the same as whole-image arrays
-#: (~2.5x faster at 1280 x 720).
-CHUNK_PIXELS = 16384
-#: Rows per band of :func:`aliasing_picture` (its float64 scratch stays in cache).
-PICTURE_BAND_ROWS = 16
 
 
 # ---------------------------------------------------------------------------------------
@@ -136,16 +131,27 @@ def pixel_faces(gb, sm, cascade_index=None) -> np.ndarray:
     ``cascade_index``: None for a light without cascades (one face, or a point light's cube),
     else an (H, W) integer array of face indices, -1 = none. ParameterError when it does not fit.
     """
+    ci = _checked_cascades(gb, sm, cascade_index)
+    if LIGHT_TYPE_CODES[sm.light_type] == POINT:
+        return cube_faces(np.asarray(gb.position, dtype=np.float64) - np.asarray(sm.position, dtype=np.float64))
+    if ci is None:
+        return np.zeros(np.asarray(gb.mask).shape, dtype=np.int64)
+    return ci.astype(np.int64)
+
+
+def _checked_cascades(gb, sm, cascade_index):
+    """``cascade_index`` as an integer array, checked against ``gb`` and ``sm`` (ParameterError
+    when it does not fit, :func:`pixel_faces`); None for a point light or a single map."""
     shape = np.asarray(gb.mask).shape
     faces = int(np.asarray(sm.light_view).reshape(-1, 4, 4).shape[0])
     if LIGHT_TYPE_CODES[sm.light_type] == POINT:
         if cascade_index is not None:
             raise ParameterError("a point light's map has cube faces, not cascades: cascade_index must be None")
-        return cube_faces(np.asarray(gb.position, dtype=np.float64) - np.asarray(sm.position, dtype=np.float64))
+        return None
     if cascade_index is None:
         if faces != 1:
             raise ParameterError(f"the shadow map has {faces} cascades: give each pixel's cascade_index")
-        return np.zeros(shape, dtype=np.int64)
+        return None
     ci = np.asarray(cascade_index)
     if ci.shape != shape or ci.dtype.kind not in "iu":
         raise ParameterError(f"cascade_index must be an integer array of the G-buffer's shape {shape}, got "
@@ -153,7 +159,7 @@ def pixel_faces(gb, sm, cascade_index=None) -> np.ndarray:
     if ci.size and (int(ci.min()) < -1 or int(ci.max()) >= faces):
         raise ParameterError(f"cascade_index must be -1 (none) or a face of the {faces}-face map, got values in "
                              f"[{int(ci.min())}, {int(ci.max())}]")
-    return ci.astype(np.int64)
+    return ci
 
 
 def texel_footprint(gb, sm, cascade_index=None) -> tuple:
@@ -202,24 +208,15 @@ def aliasing_map(gb, sm, cascade_index=None) -> np.ndarray:
         (H, W) float64 texel footprint / pixel footprint on the receiver plane (dimensionless;
         > 1 undersampled), NaN where there is no receiver (module docstring).
     """
-    face = pixel_faces(gb, sm, cascade_index)
-    mats = face_matrices(sm)
-    mask = np.asarray(gb.mask, dtype=bool)
-    height, width = mask.shape
-    out = np.full(height * width, np.nan)
-    covered = np.flatnonzero(mask)
-    position = np.asarray(gb.position).reshape(-1, 3)
-    normal = np.asarray(gb.geometric_normal).reshape(-1, 3)
-    for start in range(0, len(covered), CHUNK_PIXELS):
-        pixels = covered[start:start + CHUNK_PIXELS]
-        p, n = position[pixels], normal[pixels]
-        texel, receiver = _texel_footprint(sm, face.reshape(-1)[pixels], mats, np.asarray(p, dtype=np.float64),
-                                           np.asarray(n, dtype=np.float64), np.ones(len(pixels), dtype=bool))
-        pixel = pixel_footprint(p, n, gb.view_from_world, gb.clip_from_view, width, height)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            ratio = texel / pixel
-        out[pixels] = np.where(receiver & np.isfinite(ratio), ratio, np.nan)
-    return out.reshape(height, width)
+    ci = _checked_cascades(gb, sm, cascade_index)
+    kind = LIGHT_TYPE_CODES[sm.light_type]
+    mode = CUBE_FACE if kind == POINT else ONE_FACE if ci is None else CASCADE
+    # Towards the light (masks.to_light): a directional light's one direction, else its position.
+    toward = to_light(sm, np.zeros((1, 3)))[0] if kind == DIRECTIONAL else np.zeros(3)
+    light_pos = np.zeros(3) if kind == DIRECTIONAL else np.asarray(sm.position, dtype=np.float64)
+    camera = np.asarray(gb.clip_from_view, dtype=np.float64) @ np.asarray(gb.view_from_world, dtype=np.float64)
+    return ratio_map(gb.position, gb.geometric_normal, gb.mask, ci, face_matrices(sm), camera, light_pos, toward,
+                     int(sm.resolution), mode, kind == DIRECTIONAL)
 
 
 # ---------------------------------------------------------------------------------------
@@ -335,30 +332,37 @@ def aliasing_picture(ratio: np.ndarray) -> np.ndarray:
 
     Each pixel's ratio on a log2 scale from 1/16 (blue) through 1 (grey) to 16 (red),
     clipped at the ends; pixels without a receiver dark grey; under it a labelled colour bar.
-    The ratio is coloured and encoded in bands of PICTURE_BAND_ROWS rows (each pixel by the
-    same expressions as the whole image at once: the same codes, without ~0.1 GB of float64
-    temporaries, whose page faults cost a fresh process ~0.2 s at 1280 x 720).
+    The pixels are coloured by a kernel (:func:`shadowlab.measure.aliasing_kernels.colour_codes`:
+    :func:`_colour` and :func:`_encode8`'s expressions, the same codes, without the ~0.1 GB of
+    float64 temporaries of whole-image arrays).
     """
-    # Pillow (imageio's PNG back end) draws the legend's text.
-    from PIL import Image, ImageDraw
-
     ratio = np.asarray(ratio, dtype=np.float64)
     height, width = ratio.shape
     canvas_w = max(width, LEGEND_MIN_WIDTH)
-    out = np.empty((height + LEGEND_HEIGHT, canvas_w, 3), dtype=np.uint8)
-    for r0 in range(0, height, PICTURE_BAND_ROWS):
-        rows = slice(r0, min(r0 + PICTURE_BAND_ROWS, height))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.log2(ratio[rows]) / LOG2_RANGE
-        out[rows, :width] = _encode8(np.where(np.isfinite(t)[..., None], _colour(np.nan_to_num(t)), NO_RECEIVER_RGB))
-    out[:height, width:] = _encode8(np.array(NO_RECEIVER_RGB))
+    with ThreadPoolExecutor(1, thread_name_prefix="shadowlab-legend") as beside:
+        # The legend beside the colours: in a fresh process most of its time is Pillow's import.
+        legend = beside.submit(_legend, canvas_w)
+        out = np.empty((height + LEGEND_HEIGHT, canvas_w, 3), dtype=np.uint8)
+        no_receiver = _encode8(np.array(NO_RECEIVER_RGB))
+        colour_codes(ratio, LOG2_RANGE, COLD, NEUTRAL, WARM, no_receiver, out)
+        out[:height, width:] = no_receiver
+        out[height:] = legend.result()
+    return out
+
+
+def _legend(canvas_w: int) -> np.ndarray:
+    """(LEGEND_HEIGHT, canvas_w, 3) uint8: the picture's colour bar and its labels.
+
+    Drawn on the band alone (nothing is drawn above it): the same pixels as drawing on the
+    whole picture, without copying it in and out of Pillow."""
+    # Pillow (imageio's PNG back end) draws the legend's text.
+    from PIL import Image, ImageDraw
+
     legend = np.ones((LEGEND_HEIGHT, canvas_w, 3))
     left, right, top = 16, canvas_w - 16, 6
     ramp = np.linspace(-1.0, 1.0, right - left)
     legend[top:top + 12, left:right] = _colour(ramp)[None]
-    out[height:] = _encode8(legend)
-    top += height
-    image = Image.fromarray(out)
+    image = Image.fromarray(_encode8(legend))
     draw = ImageDraw.Draw(image)
     for k in range(-int(LOG2_RANGE), int(LOG2_RANGE) + 1, 2):
         x = left + (k / LOG2_RANGE + 1.0) * 0.5 * (right - left - 1)
