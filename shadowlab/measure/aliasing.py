@@ -83,7 +83,9 @@ def window_gradients(points: np.ndarray, clip_from_world: np.ndarray, width: int
 
 def _gradients_and_clip(p: np.ndarray, m: np.ndarray, width: int, height: int):
     """:func:`window_gradients` of float64 ``p`` and ``m``, with the (..., 4) clip coordinates."""
-    clip = np.einsum("...ij,...j->...i", m[..., :3], p) + m[..., 3]
+    # Summed left to right, written out: np.einsum's order depends on its SIMD loop (the CPU).
+    clip = ((m[..., :, 0] * p[..., 0, None] + m[..., :, 1] * p[..., 1, None]) + m[..., :, 2] * p[..., 2, None]) \
+        + m[..., :, 3]
     w = clip[..., 3]
     safe = np.where(w > 0.0, w, np.nan)[..., None]
     row_w = m[..., 3, :3]

@@ -11,8 +11,9 @@ Bit for bit the NumPy formulas (tests/test_aliasing.py compares them on every li
 every float64 operation is the same, in the same order, and Numba neither contracts
 ``a * b + c`` into an FMA nor reorders IEEE arithmetic. The orders NumPy uses, measured
 (not assumed): ``np.sum`` and ``np.linalg.norm`` over a last axis of 3 add left to right,
-``(x0 + x1) + x2``; ``np.einsum("...ij,...j->...i")`` with 3 terms adds the first and the
-third first, ``(m0 p0 + m2 p2) + m1 p1`` (its two-lane SIMD loop); ``np.cross`` is
+``(x0 + x1) + x2``, and so do the clip coordinates, written out in ``_gradients_and_clip``
+(``np.einsum`` added the first and the third term first here, ``(m0 p0 + m2 p2) + m1 p1``,
+an order its SIMD loop picks per CPU); ``np.cross`` is
 ``a1 b2 - a2 b1``, ``a2 b0 - a0 b2``, ``a0 b1 - a1 b0``. The picture's ``log2`` stays NumPy's
 (``np.log2`` may differ from libm's ``log2`` in the last bit where NumPy has SIMD loops).
 """
@@ -35,11 +36,11 @@ _INLINED = dict(cache=True, nogil=True, _nrt=False, error_model="numpy", forcein
 
 @njit(**_INLINED)
 def _clip(m, f, p0, p1, p2):
-    """Clip coordinates (x, y, z, w) of world point p through ``m[f]`` (einsum's order)."""
-    return (((m[f, 0, 0] * p0 + m[f, 0, 2] * p2) + m[f, 0, 1] * p1) + m[f, 0, 3],
-            ((m[f, 1, 0] * p0 + m[f, 1, 2] * p2) + m[f, 1, 1] * p1) + m[f, 1, 3],
-            ((m[f, 2, 0] * p0 + m[f, 2, 2] * p2) + m[f, 2, 1] * p1) + m[f, 2, 3],
-            ((m[f, 3, 0] * p0 + m[f, 3, 2] * p2) + m[f, 3, 1] * p1) + m[f, 3, 3])
+    """Clip coordinates (x, y, z, w) of world point p through ``m[f]``, summed left to right."""
+    return (((m[f, 0, 0] * p0 + m[f, 0, 1] * p1) + m[f, 0, 2] * p2) + m[f, 0, 3],
+            ((m[f, 1, 0] * p0 + m[f, 1, 1] * p1) + m[f, 1, 2] * p2) + m[f, 1, 3],
+            ((m[f, 2, 0] * p0 + m[f, 2, 1] * p1) + m[f, 2, 2] * p2) + m[f, 2, 3],
+            ((m[f, 3, 0] * p0 + m[f, 3, 1] * p1) + m[f, 3, 2] * p2) + m[f, 3, 3])
 
 
 @njit(**_INLINED)
