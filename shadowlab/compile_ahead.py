@@ -101,8 +101,7 @@ def run_helper(stream) -> None:
         sm = render_shadow_map(scene, faces=faces)
         vis = visibility(gb, sm, technique, **params)
         image = shade(scene, gb, vis)
-        for values in (image, gb.position.astype(np.float64)):
-            to_srgb8(values)
+        to_srgb8(image)
         depth_to_gray8(np.array([0.25, 0.5], dtype=gb.depth.dtype))  # drawn depths: both its kernels
         aliasing_picture(aliasing_map(gb, sm))
 

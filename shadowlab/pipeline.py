@@ -23,7 +23,7 @@ from .core.parallel import thread_count
 from .core.cascaded import CascadedShadowMap, cascade_picture, render_light, select_cascades
 from .core.engine_filter import as_engine_filter
 from .core.techniques import visibility
-from .core.shading import depth_to_gray8, shade, to_srgb8
+from .core.shading import channel_srgb8, depth_to_gray8, shade, to_srgb8
 from .core.files import OutputSet
 from .measure.aliasing import aliasing_map, aliasing_picture
 from . import compile_ahead
@@ -125,16 +125,14 @@ def write_render(out_dir, scene: Scene, sm, gb, vis, image, info, pictures: bool
         put.save_png("image.png", to_srgb8(image))
         if pictures:
             faces = [sm.depth[f] for f in range(sm.faces)]
-            put.save_png("shadow_map.png", depth_to_gray8(np.concatenate(faces, axis=1)))
+            put.save_png("shadow_map.png", depth_to_gray8(faces[0] if len(faces) == 1 else np.concatenate(faces, axis=1)))
             put.save_png("gbuffer_depth.png", depth_to_gray8(gb.depth))
-            put.save_png("gbuffer_normal.png", to_srgb8(np.where(gb.mask[..., None], gb.normal * 0.5 + 0.5, 0.0)))
-            put.save_png("gbuffer_geometric_normal.png",
-                         to_srgb8(np.where(gb.mask[..., None], gb.geometric_normal * 0.5 + 0.5, 0.0)))
+            put.save_png("gbuffer_normal.png", channel_srgb8(gb.normal, gb.mask))
+            put.save_png("gbuffer_geometric_normal.png", channel_srgb8(gb.geometric_normal, gb.mask))
             put.save_png("gbuffer_albedo.png", to_srgb8(gb.albedo))
             lo, hi = scene.bounds
             span = np.where(hi - lo > 0, hi - lo, 1.0)
-            put.save_png("gbuffer_position.png",
-                         to_srgb8(np.where(gb.mask[..., None], (gb.position - lo) / span, 0.0)))
+            put.save_png("gbuffer_position.png", channel_srgb8(gb.position, gb.mask, lo, span))
             put.save_png("gbuffer_mask.png", (gb.mask * 255).astype(np.uint8))
             put.save_png("visibility.png", to_srgb8(vis))
             put.save_png("aliasing.png", aliasing.result())

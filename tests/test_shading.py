@@ -9,7 +9,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from shadowlab.core.scene import Light
-from shadowlab.core.shading import AMBIENT, BACKGROUND_RGB, depth_to_gray8, light_directions, shade, to_srgb8
+from shadowlab.core.shading import (AMBIENT, BACKGROUND_RGB, channel_srgb8, depth_to_gray8, light_directions, shade,
+                                    to_srgb8)
 from shadowlab.vocab.errors import ParameterError
 
 from naive import naive_depth_to_gray8, naive_shade
@@ -321,3 +322,20 @@ def test_depth_to_gray8_is_the_numpy_stretch_bit_for_bit(demo_buffers):
              (np.arange(10, dtype=np.int64), 3), (np.zeros(0), 1.0)]
     for depth, empty in cases:
         assert _bits_equal(depth_to_gray8(depth, empty=empty), naive_depth_to_gray8(depth, empty)), (depth.dtype, empty)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_channel_srgb8_is_to_srgb8_of_the_masked_remapped_channel(demo_buffers, dtype):
+    scene, gb, _, _ = demo_buffers
+    rng = np.random.default_rng(7)
+    lo, hi = scene.bounds
+    span = np.where(hi - lo > 0, hi - lo, 1.0)
+    noisy = rng.uniform(-1.5, 1.5, (40, 60, 3)).astype(dtype)
+    noisy[3, 4, 1], noisy[5, 5, 0], noisy[6, 6, 2] = np.nan, np.inf, -np.inf
+    for values, mask in ((gb.normal.astype(dtype), gb.mask), (gb.position.astype(dtype), gb.mask),
+                         (noisy, rng.uniform(size=(40, 60)) < 0.7)):
+        assert np.array_equal(channel_srgb8(values, mask), to_srgb8(np.where(mask[..., None], values * 0.5 + 0.5, 0.0)))
+        assert np.array_equal(channel_srgb8(values, mask, lo, span),
+                              to_srgb8(np.where(mask[..., None], (values - lo) / span, 0.0)))
+    with pytest.raises(ParameterError, match="channel_srgb8 needs"):
+        channel_srgb8(gb.normal, gb.mask[1:])

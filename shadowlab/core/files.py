@@ -39,6 +39,7 @@ import shutil
 import stat
 import tempfile
 import time
+import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -143,11 +144,27 @@ def npy_bytes(array) -> bytes:
 
 def npz_writer(*, compress: bool = False, **arrays):
     """A function writing an ``.npz`` archive of ``arrays`` into a binary file object:
-    members stored (uncompressed, fast) unless ``compress`` (zlib deflate: smaller, ~10x
-    slower to write; docs/outputs.md)."""
-    save = np.savez_compressed if compress else np.savez
+    members stored (uncompressed, fast: :func:`_save_npz_stored`) unless ``compress`` (zlib
+    deflate, np.savez_compressed: smaller, ~10x slower to write; docs/outputs.md)."""
     arrays = {k: np.asarray(v) for k, v in arrays.items()}
-    return lambda f: save(f, **arrays)
+    if compress:
+        return lambda f: np.savez_compressed(f, **arrays)
+    return lambda f: _save_npz_stored(f, arrays)
+
+
+def _save_npz_stored(f, arrays: dict) -> None:
+    """np.savez(f, **arrays): the same archive (members, headers, data), but a C-contiguous
+    array's data goes to the zip member straight from its memory, where np.savez copies it
+    through 16 MiB ``tobytes`` chunks holding the GIL (a writer thread beside the pictures:
+    the demo's two archives took 0.4 s each). The CRC and the file write release the GIL."""
+    with zipfile.ZipFile(f, mode="w", compression=zipfile.ZIP_STORED, allowZip64=True) as archive:
+        for name, array in arrays.items():
+            with archive.open(name + ".npy", "w", force_zip64=True) as member:
+                if array.flags.c_contiguous and not array.dtype.hasobject:
+                    np.lib.format.write_array_header_1_0(member, np.lib.format.header_data_from_array_1_0(array))
+                    member.write(memoryview(array.reshape(-1)).cast("B"))
+                else:
+                    np.lib.format.write_array(member, array, allow_pickle=False)
 
 
 def npz_bytes(*, compress: bool = False, **arrays) -> bytes:

@@ -176,19 +176,57 @@ def to_srgb8(linear: np.ndarray) -> np.ndarray:
     linear = np.asarray(linear)
     if linear.dtype.kind not in "fiub":
         raise ParameterError(f"to_srgb8 needs numbers, got dtype {linear.dtype}")
-    flat = _flat(linear)
+    return _encode_srgb8(linear, np.zeros(0, dtype=np.bool_), np.zeros(7)).reshape(linear.shape)
+
+
+def channel_srgb8(values: np.ndarray, mask: np.ndarray, lo=None, span=None) -> np.ndarray:
+    """The sRGB picture (H, W, 3) uint8 of an (H, W, 3) G-buffer channel, 0 where ``mask``
+    is False. Without ``lo``: unit vectors, ``values * 0.5 + 0.5`` in the values' dtype;
+    with ``lo`` and ``span`` ((3,) float64): ``(values - lo) / span`` in float64 (points in
+    a box). Then :func:`to_srgb8`: the same codes as ``to_srgb8(np.where(mask[..., None],
+    remapped, 0.0))``, without its (H, W, 3) temporaries."""
+    values, mask = np.asarray(values), np.asarray(mask)
+    if values.dtype.kind != "f" or values.ndim != 3 or values.shape[2] != 3 or mask.shape != values.shape[:2]:
+        raise ParameterError(f"channel_srgb8 needs (H, W, 3) floats and an (H, W) mask, got {values.dtype} "
+                             f"{values.shape} and {mask.shape}")
+    remap = np.zeros(7)
+    if lo is None:
+        remap[0] = UNIT_VECTOR
+    else:
+        remap[0], remap[1:4], remap[4:7] = IN_BOX, np.asarray(lo, dtype=np.float64), np.asarray(span, dtype=np.float64)
+    return _encode_srgb8(values, np.ascontiguousarray(mask, dtype=np.bool_).reshape(-1), remap).reshape(values.shape)
+
+
+#: How :func:`_srgb8_kernel` maps a value before the curve: as is, a unit vector's
+#: component (v * 0.5 + 0.5), a point's coordinate in a box ((v - lo) / span).
+AS_IS, UNIT_VECTOR, IN_BOX = 0.0, 1.0, 2.0
+
+
+def _encode_srgb8(values, mask, remap) -> np.ndarray:
+    flat = _flat(values)
     out = np.empty(flat.shape, dtype=np.uint8)
     base, step = _srgb8_table()
-    run_items(_srgb8_kernel, _chunks(len(flat)), flat, base, step, _srgb8_nan_code(), out)
-    return out.reshape(linear.shape)
+    run_items(_srgb8_kernel, _chunks(len(flat)), flat, mask, remap, base, step, _srgb8_nan_code(), out)
+    return out
 
 
 @njit(cache=True, nogil=True, _nrt=False, error_model="numpy")
-def _srgb8_kernel(linear, base, step, nan_code, out, chunk_lo, chunk_hi):
-    """Elements of chunks [chunk_lo, chunk_hi) (ENCODE_CHUNK each) of :func:`to_srgb8`:
-    ``base``/``step`` its table (:func:`_srgb8_table`), ``nan_code`` the formula's code of NaN."""
+def _srgb8_kernel(linear, mask, remap, base, step, nan_code, out, chunk_lo, chunk_hi):
+    """Elements of chunks [chunk_lo, chunk_hi) (ENCODE_CHUNK each) of :func:`to_srgb8` /
+    :func:`channel_srgb8`: ``base``/``step`` the table (:func:`_srgb8_table`), ``nan_code``
+    the formula's code of NaN; ``remap`` = (mode, lo[3], span[3]) and ``mask`` (one per
+    pixel of 3 components) for channel_srgb8, else mode AS_IS and an empty mask."""
+    mode = remap[0]
     for i in range(chunk_lo * ENCODE_CHUNK, min(chunk_hi * ENCODE_CHUNK, len(linear))):
-        x = np.float64(linear[i])
+        if mode == AS_IS:
+            x = np.float64(linear[i])
+        elif not mask[i // 3]:
+            x = 0.0
+        elif mode == UNIT_VECTOR:
+            x = np.float64(linear[i] * np.float32(0.5) + np.float32(0.5))  # float32 maths for float32 values
+        else:
+            c = i % 3
+            x = (np.float64(linear[i]) - remap[1 + c]) / remap[4 + c]
         if np.isnan(x):
             out[i] = nan_code
             continue
