@@ -17,7 +17,7 @@ import pytest
 from numba import njit
 
 from shadowlab import cli
-from shadowlab.core import files
+from shadowlab.core import encoders, files
 from shadowlab.vocab.errors import OutputError
 from shadowlab.core.shading import SRGB_CELLS, srgb8_formula, srgb8_steps, to_srgb8
 from shadowlab.demo import demo_scene_dict
@@ -163,7 +163,7 @@ def test_npz_is_stored_by_default_and_deflated_with_compress():
     rng = np.random.default_rng(3)
     arrays = {"depth": rng.random((20, 30)).astype(np.float32), "mask": rng.random((20, 30)) > 0.5,
               "id": np.arange(600, dtype=np.int32).reshape(20, 30)}
-    stored, deflated = files.npz_bytes(**arrays), files.npz_bytes(compress=True, **arrays)
+    stored, deflated = encoders.npz_bytes(**arrays), encoders.npz_bytes(compress=True, **arrays)
     assert set(_members(stored).values()) == {zipfile.ZIP_STORED}
     assert set(_members(deflated).values()) == {zipfile.ZIP_DEFLATED}
     for data in (stored, deflated):
@@ -179,9 +179,9 @@ def test_png_is_written_at_the_fast_level_and_decodes_to_the_same_pixels():
 
     rng = np.random.default_rng(4)
     for image in (rng.integers(0, 256, (17, 23, 3), dtype=np.uint8), rng.integers(0, 256, (9, 5), dtype=np.uint8)):
-        data = files.png_bytes(image)
+        data = encoders.png_bytes(image)
         np.testing.assert_array_equal(np.asarray(Image.open(io.BytesIO(data))), image)
-    assert files.PNG_COMPRESS_LEVEL == 1
+    assert encoders.PNG_COMPRESS_LEVEL == 1
 
 
 def test_png_bytes_are_imageio_s_bytes():
@@ -190,7 +190,7 @@ def test_png_bytes_are_imageio_s_bytes():
     rng = np.random.default_rng(8)
     for shape in ((31, 40), (31, 40, 3), (31, 40, 4)):
         image = rng.integers(0, 256, shape, dtype=np.uint8)
-        assert files.png_bytes(image) == iio.imwrite("<bytes>", image, extension=".png", compress_level=1)
+        assert encoders.png_bytes(image) == iio.imwrite("<bytes>", image, extension=".png", compress_level=1)
 
 
 def _small_scene(tmp_path):

@@ -14,7 +14,8 @@ from ...vocab.errors import ParameterError
 from ...vocab.params import TECHNIQUE_PARAMS, check_params, technique_names
 from ...vocab.patterns import PIXEL_HASH_GLSL, grid_taps, pixel_hash_vectors, poisson_disk, vogel_disk
 from ...core.cascaded import cascade_matrices
-from ...core.files import OutputSet, json_bytes
+from ...core.encoders import json_bytes
+from ...core.files import OutputSet
 from ...core.scene import describe_camera, describe_light
 from .poses import add_camera_and_light, camera_poses, light_poses
 
