@@ -10,8 +10,9 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from shadowlab.measure import aliasing
-from shadowlab.measure.aliasing import (COLD, LEGEND_HEIGHT, LEGEND_MIN_WIDTH, LOG2_RANGE, NEUTRAL, NO_RECEIVER_RGB,
-                                        WARM, _texel_footprint, face_matrices, pixel_faces, pixel_footprint)
+from shadowlab.measure.aliasing import (LEGEND_HEIGHT, LEGEND_MIN_WIDTH, LOG2_RANGE, NO_RECEIVER_RGB,
+                                        _colour, _encode8, _texel_footprint, face_matrices, pixel_faces,
+                                        pixel_footprint)
 
 CHUNK_PIXELS = 16384
 PICTURE_BAND_ROWS = 16
@@ -47,16 +48,6 @@ def whole_image_aliasing_map(gb, sm, cascade_index=None) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
         ratio = texel / pixel
     return np.where(receiver & np.isfinite(ratio), ratio, np.nan)
-
-
-def _colour(t: np.ndarray) -> np.ndarray:
-    cold, neutral, warm = (np.array(c) for c in (COLD, NEUTRAL, WARM))
-    t = np.clip(t, -1.0, 1.0)[..., None]
-    return np.where(t < 0.0, neutral + (neutral - cold) * t, neutral + (warm - neutral) * t)
-
-
-def _encode8(rgb: np.ndarray) -> np.ndarray:
-    return (np.clip(rgb, 0, 1) * 255 + 0.5).astype(np.uint8)
 
 
 def naive_aliasing_picture(ratio: np.ndarray) -> np.ndarray:
