@@ -6,8 +6,9 @@ light and camera passes' kernels first, then the technique's. :func:`start` hand
 technique to a helper process (:func:`run_helper`, a new ``python``) that runs it on the
 same light and a tiny camera over an *empty* scene: nothing is drawn, so that process
 compiles no rasterizer, only the camera pass's interpolation (on one triangle covering no
-pixel), the technique's kernels, the buffer checks, the shading and the pictures' encoders
-and aliasing kernels (shadowlab.measure.aliasing_kernels), which it writes to the cache.
+pixel), the technique's kernels, the buffer checks, the shading and the sRGB encoder (for a
+render with pictures also the depth and aliasing pictures' kernels), which it writes to the
+cache.
 Meanwhile this process compiles and runs the light pass; :func:`finish` then waits for the
 helper, and the rest loads from the cache. Both cores compile.
 
@@ -48,15 +49,17 @@ def cold_cache() -> bool:
     return index is not None and not os.path.exists(index)
 
 
-def start(scene: Scene, technique, params: dict, faces: str = "both"):
+def start(scene: Scene, technique, params: dict, faces: str = "both", pictures: bool = False):
     """Start the helper for ``technique`` (a name or an EngineFilter) with ``params`` on
-    ``scene``'s light, if the cache is cold; returns its Popen, or None."""
+    ``scene``'s light, if the cache is cold; returns its Popen, or None. ``pictures``: it
+    also compiles the kernels of the pictures (the depth pictures, the aliasing picture)."""
     if os.environ.get("SHADOWLAB_COMPILE_AHEAD", "1") == "0" or scene.light.cascades is not None or \
             not cold_cache():
         return None
     camera = dataclasses.replace(scene.camera, width=CAMERA_SIDE[0], height=CAMERA_SIDE[1])
     try:
-        payload = pickle.dumps((Scene(camera=camera, light=scene.light, meshes=[]), technique, params, faces))
+        payload = pickle.dumps((Scene(camera=camera, light=scene.light, meshes=[]), technique, params, faces,
+                                bool(pictures)))
         proc = subprocess.Popen([sys.executable, "-c", HELPER], stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
         proc.stdin.write(payload)
@@ -90,18 +93,19 @@ def _compile_interpolation(scene: Scene) -> None:
 
 
 def run_helper(stream) -> None:
-    """The helper: the camera pass's interpolation, then the technique, the shading, the
-    pictures' encoders (on the types write_render gives them) and the aliasing picture's
-    kernels, on the empty scene read from ``stream`` (in the order the main process needs them)."""
-    scene, technique, params, faces = pickle.load(stream)
+    """The helper: the camera pass's interpolation, then the technique, the shading and the
+    sRGB encoder, and with ``pictures`` the depth and aliasing pictures' kernels (on the types
+    write_render gives them), on the empty scene read from ``stream``, in the order the main
+    process needs them."""
+    scene, technique, params, faces, pictures = pickle.load(stream)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         _compile_interpolation(scene)
         gb = render_gbuffer(scene)
         sm = render_shadow_map(scene, faces=faces)
         vis = visibility(gb, sm, technique, **params)
-        image = shade(scene, gb, vis)
-        to_srgb8(image)
-        depth_to_gray8(np.array([0.25, 0.5], dtype=gb.depth.dtype))  # drawn depths: both its kernels
-        aliasing_picture(aliasing_map(gb, sm))
+        to_srgb8(shade(scene, gb, vis))  # image.png (and the other colour pictures)
+        if pictures:
+            depth_to_gray8(np.array([0.25, 0.5], dtype=gb.depth.dtype))  # drawn depths: both its kernels
+            aliasing_picture(aliasing_map(gb, sm))
 

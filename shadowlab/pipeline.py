@@ -42,18 +42,20 @@ PICTURE_FILES += ("aliasing.png",)
 WRITERS = 4
 
 
-def render(scene: Scene, technique: str = "hard", overrides: dict | None = None):
+def render(scene: Scene, technique: str = "hard", overrides: dict | None = None, pictures: bool = False):
     """Run both passes and the technique; returns (sm, gb, vis, image, info dict).
 
     ``technique``: a technique name, an engine preset name or an EngineFilter (its light pass
-    draws the faces the filter names; it takes no ``overrides``)."""
+    draws the faces the filter names; it takes no ``overrides``). ``pictures``: the outputs
+    will include the pictures (write_render's ``pictures``): on a cold cache the compile-ahead
+    helper then compiles their kernels too."""
     flt = as_engine_filter(technique)
     params = {} if flt is not None else scene.technique_params(technique, overrides)
     if flt is not None and overrides:
         raise ParameterError(f"engine filter '{flt.name}' takes no parameters: edit its technique file")
     faces = flt.caster_faces if flt is not None else "both"
     # A cold cache: the technique compiles in a second process while the passes compile here.
-    ahead = compile_ahead.start(scene, flt if flt is not None else technique, params, faces)
+    ahead = compile_ahead.start(scene, flt if flt is not None else technique, params, faces, pictures)
     t0 = time.perf_counter()
     sm = render_light(scene, faces=faces)
     t1 = time.perf_counter()

@@ -145,6 +145,9 @@ def test_a_cold_demo_compiles_its_technique_in_a_second_process_with_the_same_re
     technique = "shadowlab.core.techniques.comparison"
     assert technique in compiled["0"] and "shadowlab.core.raster" in compiled["0"]
     assert technique not in compiled["1"] and "shadowlab.core.raster" in compiled["1"]
+    # The demo's pictures compile in the helper too: the shading, sRGB and aliasing kernels.
+    assert {"shadowlab.core.shading", "shadowlab.measure.aliasing_kernels"} <= compiled["0"]
+    assert not {"shadowlab.core.shading", "shadowlab.measure.aliasing_kernels"} & compiled["1"]
     assert outputs["1"].keys() == outputs["0"].keys()
     for name in outputs["0"]:
         np.testing.assert_array_equal(outputs["1"][name], outputs["0"][name])

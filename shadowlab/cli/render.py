@@ -22,7 +22,7 @@ def _render(args, make_scene, pictures: bool) -> int:
     overrides = technique_overrides(args, technique)
     check_out(args, RENDER_FILES + CASCADE_FILES + (PICTURE_FILES + CASCADE_PICTURE_FILES if pictures else ()))
     scene = make_scene()
-    sm, gb, vis, image, info = render(scene, technique, overrides)
+    sm, gb, vis, image, info = render(scene, technique, overrides, pictures=pictures)
     write_render(args.out, scene, sm, gb, vis, image, info, pictures=pictures, compress=args.compress)
     t = info["timings"]
     say(f"{info['technique']}: light pass {t['light_pass_s'] * 1e3:.1f} ms, camera pass "
