@@ -144,7 +144,13 @@ def run() -> None:
     still runs, or when main raises (argparse's --help and usage errors, --debug tracebacks),
     the exit is the usual one.
     """
-    status = main()
+    exit_process(main())
+
+
+def exit_process(status) -> None:
+    """End the process with ``status`` as :func:`run` does: without the interpreter's teardown
+    when no other Python thread runs, else the usual exit (the start-up benchmark's child
+    exits this way too, so it times what the ``shadowlab`` program does)."""
     if any(t is not threading.main_thread() and t.is_alive() and not t.daemon for t in threading.enumerate()):
         sys.exit(status)
     atexit._run_exitfuncs()

@@ -43,7 +43,9 @@ NO_BYTECODE_ENV = "PYTHONDONTWRITEBYTECODE"
 STARTUP_RUNS = (("cold demo", [], "cold_demo"), ("warm demo", [], "warm_demo"),
                 ("first pcss", ["-t", "pcss"], "first_technique"), ("first vsm", ["-t", "vsm"], "first_technique"))
 
-# The child: the shadowlab command line, with Numba's compile events timed (top level only).
+# The child: the shadowlab command line, with Numba's compile events timed (top level only),
+# ending as the program does (shadowlab.cli.exit_process: without the interpreter's teardown,
+# 0.3-0.4 s once Numba has loaded kernels).
 _CHILD = r"""
 import json, sys, time
 from numba.core import event
@@ -60,11 +62,11 @@ class Timer(event.Listener):
             compiles.append([f.__module__ + "." + f.__qualname__, time.process_time() - e.data["_t"][0],
                              time.perf_counter() - e.data["_t"][1]])
 event.register("numba:compile", Timer())
-from shadowlab.cli import main
+from shadowlab.cli import exit_process, main
 status = main(sys.argv[2:])
 with open(sys.argv[1], "w") as f:
     json.dump({"status": status, "compiles": compiles, "cpu_s": time.process_time()}, f)
-sys.exit(status)
+exit_process(status)  # as the shadowlab program ends (no interpreter teardown)
 """
 
 
