@@ -17,7 +17,8 @@ import importlib
 import sys
 import types
 
-from .core.buffers import GBuffer, ShadowMap, interpolate, render_gbuffer, render_shadow_map
+from .core.buffers import GBuffer, ShadowMap, render_gbuffer, render_shadow_map
+from .core.interpolation import interpolate
 from .core.cascaded import CascadedShadowMap, CascadeMatrices, cascade_matrices, render_light, select_cascades
 from .core.cascades import Cascades
 from .core.raster import rasterize

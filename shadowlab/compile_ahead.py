@@ -29,7 +29,8 @@ import warnings
 import numpy as np
 
 from .core import raster
-from .core.buffers import _interpolate, render_gbuffer, render_shadow_map
+from .core.buffers import render_gbuffer, render_shadow_map
+from .core.interpolation import interpolate_attributes
 from .core.scene import Scene
 from .core.shading import depth_to_gray8, shade, to_srgb8
 from .core.techniques import visibility
@@ -88,8 +89,8 @@ def _compile_interpolation(scene: Scene) -> None:
     one = np.array([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]])
     normals = np.tile(np.array([0.0, 0.0, 1.0]), (1, 3, 1))
     no_ids = np.full((cam.height, cam.width), -1, dtype=np.int32)
-    _interpolate(no_ids, one, normals, cam.view_from_world, cam.clip_from_view,
-                 (np.zeros(1, dtype=np.int32), np.zeros((1, 3), dtype=np.float32)))
+    interpolate_attributes(no_ids, one, normals, cam.view_from_world, cam.clip_from_view,
+                           (np.zeros(1, dtype=np.int32), np.zeros((1, 3), dtype=np.float32)))
 
 
 def run_helper(stream) -> None:

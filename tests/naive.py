@@ -200,3 +200,62 @@ def naive_depth_to_gray8(depth, empty=1.0):
     span = hi - lo if hi > lo else 1.0
     with np.errstate(invalid="ignore", over="ignore"):
         return np.where(drawn, np.round(220.0 * (d - lo) / span), 255.0).astype(np.uint8)
+
+
+# The camera pass's interpolation, as whole-array NumPy expressions over the covered pixels
+# (shadowlab.core.interpolation must give the same bits: the same float64 operations, in order)
+
+
+def naive_interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_from_view, mesh_of=None,
+                      albedos=None):
+    """(position, normal, geometric_normal[, mask, mesh_id, albedo]) of every pixel, and per row
+    the first covered column whose float32 attributes are not finite ((H,) int64, -1: none)."""
+    tid = np.asarray(triangle_id)
+    height, width = tid.shape
+    view = np.asarray(view_from_world, dtype=np.float64)
+    m = np.asarray(clip_from_view, dtype=np.float64) @ view
+    eye = np.linalg.inv(view)[:3, 3]
+    rows, cols = np.nonzero(tid >= 0)
+    t = tid[rows, cols]
+    p = np.asarray(triangles, dtype=np.float64)[t]  # (N, 3 corners, 3)
+    n = np.asarray(corner_normals, dtype=np.float64)[t]
+    y_ndc = 1.0 - 2.0 * (rows + 0.5) / height
+    x_ndc = (2.0 * (np.arange(width, dtype=np.float64) + 0.5) / width - 1.0)[cols]
+
+    def clip(r, k):
+        return m[r, 0] * p[:, k, 0] + m[r, 1] * p[:, k, 1] + m[r, 2] * p[:, k, 2] + m[r, 3]
+
+    cx = [clip(0, k) for k in range(3)]
+    cy = [clip(1, k) for k in range(3)]
+    cw = [clip(3, k) for k in range(3)]
+    a = [cx[k] - x_ndc * cw[k] for k in range(3)]
+    c = [cy[k] - y_ndc * cw[k] for k in range(3)]
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    g = [e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1], e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2],
+         e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]]
+    with np.errstate(all="ignore"):
+        gl = np.sqrt(g[0] * g[0] + g[1] * g[1] + g[2] * g[2])
+        g = [np.where(gl > 0.0, gk / gl, gk) for gk in g]
+        b = [a[1] * c[2] - a[2] * c[1], a[2] * c[0] - a[0] * c[2], a[0] * c[1] - a[1] * c[0]]
+        total = b[0] + b[1] + b[2]
+        b = [np.where(total == 0.0, 1.0 / 3.0, bk / total) for bk in b]
+        pos = [b[0] * p[:, 0, k] + b[1] * p[:, 1, k] + b[2] * p[:, 2, k] for k in range(3)]
+        s = [b[0] * n[:, 0, k] + b[1] * n[:, 1, k] + b[2] * n[:, 2, k] for k in range(3)]
+        sl = np.sqrt(s[0] * s[0] + s[1] * s[1] + s[2] * s[2])
+        s = [np.where(sl > 0.0, s[k] / sl, g[k]) for k in range(3)]
+        back = g[0] * (eye[0] - pos[0]) + g[1] * (eye[1] - pos[1]) + g[2] * (eye[2] - pos[2]) < 0.0
+        outputs = []
+        for channel in (pos, [np.where(back, -sk, sk) for sk in s], [np.where(back, -gk, gk) for gk in g]):
+            image = np.zeros((height, width, 3), dtype=np.float32)
+            image[rows, cols] = np.stack(channel, axis=-1).astype(np.float32)
+            outputs.append(image)
+    finite = np.isfinite(np.concatenate([o[rows, cols] for o in outputs], axis=1)).all(axis=1)
+    first_bad = np.full(height, -1, dtype=np.int64)
+    for row, col in zip(rows[~finite][::-1], cols[~finite][::-1]):  # reversed: the first one wins
+        first_bad[row] = col
+    if mesh_of is not None:
+        mask = tid >= 0
+        mesh_id = np.where(mask, np.asarray(mesh_of)[np.where(mask, tid, 0)], -1).astype(np.int32)
+        albedo = np.where(mask[..., None], np.asarray(albedos, dtype=np.float32)[mesh_id], np.float32(0.0))
+        outputs += [mask, mesh_id, albedo.astype(np.float32)]
+    return tuple(outputs), first_bad

@@ -35,7 +35,7 @@ import shadowlab as sl
 from shadowlab import cli
 from shadowlab.cli.common import parse_set
 from shadowlab.core import memory
-from shadowlab.core.buffers import interpolate
+from shadowlab.core.interpolation import interpolate
 from shadowlab.measure.metrics import check_line
 from shadowlab.measure.oracle import load_buffer, parse_convention, run_check
 from shadowlab.measure.oracle.files import BufferFileError

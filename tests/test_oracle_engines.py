@@ -16,7 +16,8 @@ import pytest
 
 import shadowlab as sl
 from shadowlab.cli import main
-from shadowlab.core.buffers import GBuffer, interpolate
+from shadowlab.core.buffers import GBuffer
+from shadowlab.core.interpolation import interpolate
 from shadowlab.core.raster import rasterize
 from shadowlab.measure.masks import n_dot_l, outside_light_frustum, valid_pixels
 from shadowlab.measure.oracle import (STANDARD_SAMPLE_POSITIONS, LoadedBuffer, Sampling, their_visibility,

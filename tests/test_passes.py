@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import shadowlab as sl
-from shadowlab.core.buffers import interpolate, render_gbuffer, render_shadow_map
+from shadowlab.core.buffers import render_gbuffer, render_shadow_map
+from shadowlab.core.interpolation import interpolate
 from shadowlab.core.raster import rasterize
 from shadowlab.demo import demo_scene, demo_scene_dict
 from shadowlab.vocab.errors import ParameterError

@@ -25,7 +25,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import shadowlab as sl
-from shadowlab.core.buffers import interpolate
+from shadowlab.core.interpolation import interpolate
 from shadowlab.vocab.errors import ShadowlabError
 
 REPO = Path(__file__).resolve().parents[1]

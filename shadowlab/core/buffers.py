@@ -2,7 +2,7 @@
 
 ``render_shadow_map(scene)`` rasterizes the scene from the light (depth only, keeping the
 second-nearest depth too); ``render_gbuffer(scene)`` rasterizes it from the camera and
-interpolates the surface attributes at every pixel centre (``interpolate``). Both buffers
+interpolates the surface attributes at every pixel centre (:mod:`~shadowlab.core.interpolation`). Both buffers
 carry the digest of the scene they were rendered from (``scene_digest``), so a G-buffer and a
 shadow map of different scenes are never combined.
 
@@ -22,18 +22,16 @@ from functools import cached_property
 import numpy as np
 from numba import njit
 
-from ..vocab.constants import CASTER_FACES, LIGHT_TYPES, MAX_SIDE
+from ..vocab.constants import CASTER_FACES, LIGHT_TYPES
 from ..vocab.errors import ParameterError, ResourceError, show
 from .depthformat import check_depth_format, is_reversed, store_depth
+from .interpolation import check_corner_normals, interpolate_attributes
 from .memory import RASTER_BYTES_PER_TRIANGLE, available_memory_bytes, check_bytes
-from .parallel import run_items
 from .pool import release, take
 from .raster import (MAP_DTYPES, OPTIONAL_MAPS, TARGET_BYTES_PER_PIXEL, RasterResult, check_maps, check_matrix,
                      check_triangles, empty_map, rasterize_into, triangle_reach)
 from .scene import Scene
 
-# interpolate's barycentric products are of two clip-space coordinates: each stays below this.
-INTERPOLATE_CLIP_RANGE = 1e150
 # Bytes per shadow-map texel (all faces): depth, second depth, linear depth (float32), triangle id.
 SHADOW_MAP_BYTES_PER_TEXEL = 16
 # Bytes per camera pixel of the G-buffer: position, normal, geometric normal, albedo (3 x float32
@@ -228,21 +226,10 @@ def checked_soup(scene: Scene):
     if cached is not None and cached[0] is tris and cached[1] is normals:
         return cached[2:]
     checked = check_triangles(tris)
-    checked_normals = _checked_normals(normals, checked)
+    checked_normals = check_corner_normals(normals, checked)
     out = (checked, checked_normals, triangle_reach(checked))
     scene.__dict__["_checked_soup"] = (tris, normals) + out
     return out
-
-
-def _checked_normals(corner_normals, tris) -> np.ndarray:
-    """``corner_normals`` of (T, 3, 3) ``tris`` as finite contiguous float64 (ParameterError otherwise)."""
-    if not isinstance(corner_normals, np.ndarray) or corner_normals.shape != tris.shape or \
-            corner_normals.dtype.kind not in "fiu":
-        raise ParameterError(f"corner_normals shape {np.shape(corner_normals)} does not match triangles {tris.shape}")
-    normals = np.ascontiguousarray(corner_normals, dtype=np.float64)
-    if normals.size and not (np.isfinite(normals.min()) and np.isfinite(normals.max())):
-        raise ParameterError("corner_normals must be finite")
-    return normals
 
 
 def facing_light(triangles: np.ndarray, light) -> np.ndarray:
@@ -365,207 +352,6 @@ def _caster_meshes(triangle_id, second_depth, triangle_mesh_id, n_meshes):
     return casters, False
 
 
-@njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
-def _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, x_ndcs, height,
-                     position, normal, geometric_normal, materials, mask, mesh_id, albedo, bad, row):
-    """Row ``row`` of :func:`_interpolate_kernel`: perspective-correct attributes of the
-    visible triangle at each pixel centre (zeros on background: the outputs need not be cleared).
-
-    The barycentrics come from the clip-space vertices directly (homogeneous 2D
-    rasterization): b is orthogonal to (x_i - x w_i) and (y_i - y w_i), normalised to sum 1,
-    so it is the point of the triangle that projects onto the pixel centre.
-    With a non-empty ``mask`` (H, W) the same pass fills the materials too (:func:`_material_row`
-    with ``materials`` = (triangle_mesh_id, albedos)). ``bad[row]`` gets the first covered
-    column whose attributes are not finite, -1 if none. ``x_ndcs`` (W,): each column centre's
-    NDC x, 2 (col + 0.5) / W - 1.
-    """
-    m = clip_from_world
-    width = x_ndcs.shape[0]
-    with_materials = mask.shape[0] != 0
-    triangle_mesh_id, albedos = materials
-    if with_materials:
-        _material_row(tri_id, triangle_mesh_id, albedos, mask, mesh_id, albedo, row)
-    y_ndc = 1.0 - 2.0 * (row + 0.5) / height
-    # Neighbouring pixels mostly see the same triangle: keep what depends on it and the row
-    # only (its corners, corner normals, face normal, the y terms of the barycentrics).
-    last = -1
-    bad[row] = -1
-    cx0 = cw0 = cx1 = cw1 = cx2 = cw2 = c0 = c1 = c2 = 0.0
-    gx = gy = gz = 0.0
-    p0x = p0y = p0z = p1x = p1y = p1z = p2x = p2y = p2z = 0.0
-    n0x = n0y = n0z = n1x = n1y = n1z = n2x = n2y = n2z = 0.0
-    for col in range(width):
-        t = tri_id[row, col]
-        if t < 0:
-            for k in range(3):
-                position[row, col, k] = 0.0
-                normal[row, col, k] = 0.0
-                geometric_normal[row, col, k] = 0.0
-            continue
-        if t != last:
-            last = t
-            p0x, p0y, p0z = triangles[t, 0, 0], triangles[t, 0, 1], triangles[t, 0, 2]
-            p1x, p1y, p1z = triangles[t, 1, 0], triangles[t, 1, 1], triangles[t, 1, 2]
-            p2x, p2y, p2z = triangles[t, 2, 0], triangles[t, 2, 1], triangles[t, 2, 2]
-            n0x, n0y, n0z = corner_normals[t, 0, 0], corner_normals[t, 0, 1], corner_normals[t, 0, 2]
-            n1x, n1y, n1z = corner_normals[t, 1, 0], corner_normals[t, 1, 1], corner_normals[t, 1, 2]
-            n2x, n2y, n2z = corner_normals[t, 2, 0], corner_normals[t, 2, 1], corner_normals[t, 2, 2]
-            cx0 = m[0, 0] * p0x + m[0, 1] * p0y + m[0, 2] * p0z + m[0, 3]
-            cy0 = m[1, 0] * p0x + m[1, 1] * p0y + m[1, 2] * p0z + m[1, 3]
-            cw0 = m[3, 0] * p0x + m[3, 1] * p0y + m[3, 2] * p0z + m[3, 3]
-            cx1 = m[0, 0] * p1x + m[0, 1] * p1y + m[0, 2] * p1z + m[0, 3]
-            cy1 = m[1, 0] * p1x + m[1, 1] * p1y + m[1, 2] * p1z + m[1, 3]
-            cw1 = m[3, 0] * p1x + m[3, 1] * p1y + m[3, 2] * p1z + m[3, 3]
-            cx2 = m[0, 0] * p2x + m[0, 1] * p2y + m[0, 2] * p2z + m[0, 3]
-            cy2 = m[1, 0] * p2x + m[1, 1] * p2y + m[1, 2] * p2z + m[1, 3]
-            cw2 = m[3, 0] * p2x + m[3, 1] * p2y + m[3, 2] * p2z + m[3, 3]
-            c0, c1, c2 = cy0 - y_ndc * cw0, cy1 - y_ndc * cw1, cy2 - y_ndc * cw2
-            e1x, e1y, e1z = p1x - p0x, p1y - p0y, p1z - p0z
-            e2x, e2y, e2z = p2x - p0x, p2y - p0y, p2z - p0z
-            gx, gy, gz = e1y * e2z - e1z * e2y, e1z * e2x - e1x * e2z, e1x * e2y - e1y * e2x
-            gl = np.sqrt(gx * gx + gy * gy + gz * gz)
-            if gl > 0.0:
-                gx, gy, gz = gx / gl, gy / gl, gz / gl
-        x_ndc = x_ndcs[col]
-        a0, a1, a2 = cx0 - x_ndc * cw0, cx1 - x_ndc * cw1, cx2 - x_ndc * cw2
-        b0 = a1 * c2 - a2 * c1
-        b1 = a2 * c0 - a0 * c2
-        b2 = a0 * c1 - a1 * c0
-        total = b0 + b1 + b2
-        if total == 0.0:
-            b0, b1, b2 = 1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0
-        else:
-            b0, b1, b2 = b0 / total, b1 / total, b2 / total
-        px = b0 * p0x + b1 * p1x + b2 * p2x
-        py = b0 * p0y + b1 * p1y + b2 * p2y
-        pz = b0 * p0z + b1 * p1z + b2 * p2z
-        sx = b0 * n0x + b1 * n1x + b2 * n2x
-        sy = b0 * n0y + b1 * n1y + b2 * n2y
-        sz = b0 * n0z + b1 * n1z + b2 * n2z
-        sl = np.sqrt(sx * sx + sy * sy + sz * sz)
-        if sl > 0.0:
-            sx, sy, sz = sx / sl, sy / sl, sz / sl
-        else:
-            sx, sy, sz = gx, gy, gz
-        # Two-sided surfaces: the side the camera sees is the front.
-        ox, oy, oz = gx, gy, gz
-        if gx * (eye[0] - px) + gy * (eye[1] - py) + gz * (eye[2] - pz) < 0.0:
-            ox, oy, oz, sx, sy, sz = -gx, -gy, -gz, -sx, -sy, -sz
-        # The stored float32 values are tested (a finite float64 may overflow float32).
-        fpx, fpy, fpz = np.float32(px), np.float32(py), np.float32(pz)
-        fsx, fsy, fsz = np.float32(sx), np.float32(sy), np.float32(sz)
-        fox, foy, foz = np.float32(ox), np.float32(oy), np.float32(oz)
-        position[row, col, 0], position[row, col, 1], position[row, col, 2] = fpx, fpy, fpz
-        normal[row, col, 0], normal[row, col, 1], normal[row, col, 2] = fsx, fsy, fsz
-        geometric_normal[row, col, 0], geometric_normal[row, col, 1], geometric_normal[row, col, 2] = fox, foy, foz
-        if bad[row] < 0 and not (np.isfinite(fpx) and np.isfinite(fpy) and np.isfinite(fpz) and np.isfinite(fsx) and
-                                 np.isfinite(fsy) and np.isfinite(fsz) and np.isfinite(fox) and np.isfinite(foy) and
-                                 np.isfinite(foz)):
-            bad[row] = col
-
-
-@njit(cache=True, nogil=True)
-def _interpolate_kernel(tri_id, triangles, corner_normals, clip_from_world, eye, x_ndcs, height,
-                        position, normal, geometric_normal, materials, mask, mesh_id, albedo, bad, row_lo, row_hi):
-    """:func:`_interpolate_row` of rows [row_lo, row_hi) (run over all rows by parallel.run_items)."""
-    for row in range(row_lo, row_hi):
-        _interpolate_row(tri_id, triangles, corner_normals, clip_from_world, eye, x_ndcs, height, position, normal,
-                         geometric_normal, materials, mask, mesh_id, albedo, bad, row)
-
-
-def interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_from_view):
-    """World position, shading normal and geometric normal at each pixel centre.
-
-    Args:
-        triangle_id: (H, W) int32 from :func:`shadowlab.raster.rasterize` (-1 = background).
-        triangles: (T, 3, 3) world-space triangle soup; corner_normals: (T, 3, 3) unit normals.
-        view_from_world, clip_from_view: the camera's matrices (the eye is the view origin).
-    Returns:
-        (position, normal, geometric_normal), each (H, W, 3) float32; zeros on background.
-    Raises ParameterError on arguments the kernel cannot index (ids beyond ``triangles``).
-    """
-    return _interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_from_view, None)[:3]
-
-
-def _interpolate(triangle_id, triangles, corner_normals, view_from_world, clip_from_view, materials, soup=None):
-    """:func:`interpolate`; with ``materials`` = (triangle_mesh_id (T,) int32, albedos (M, 3)) it
-    also returns the coverage mask, mesh id and albedo (H, W[, 3]) from the same pass, else Nones.
-    ``soup``: (triangles, corner_normals, reach) already checked (:func:`checked_soup`) and a
-    ``triangle_id`` from :func:`rasterize` of those triangles, whose range needs no check."""
-    tid = np.asarray(triangle_id) if isinstance(triangle_id, np.ndarray) else None
-    if tid is None or tid.ndim != 2 or tid.dtype.kind not in "iu" or not (1 <= min(tid.shape) and
-                                                                           max(tid.shape) <= MAX_SIDE):
-        raise ParameterError(f"triangle_id must be an (H, W) integer array with sides in [1, {MAX_SIDE}], got "
-                             f"{show(getattr(triangle_id, 'dtype', type(triangle_id).__name__))} "
-                             f"{np.shape(triangle_id)}")
-    if soup is None:
-        tris = check_triangles(triangles)
-        normals = _checked_normals(corner_normals, tris)
-        reach = triangle_reach(tris)
-    else:
-        tris, normals, reach = soup
-    height, width = tid.shape
-    if soup is None and tid.size and (int(tid.min()) < -1 or int(tid.max()) >= tris.shape[0]):
-        raise ParameterError(f"triangle_id must be -1 (background) or an index into the {tris.shape[0]} "
-                             f"triangles, got values in [{int(tid.min())}, {int(tid.max())}]")
-    view = check_matrix("view_from_world", view_from_world, invertible=True)
-    clip_from_world = check_matrix("clip_from_view", clip_from_view) @ view
-    if not float(np.max(np.abs(clip_from_world[:, :3]).sum(axis=1) * reach + np.abs(clip_from_world[:, 3]))) \
-            <= INTERPOLATE_CLIP_RANGE:
-        raise ParameterError("clip_from_view @ view_from_world takes the triangles beyond the range of the "
-                             "barycentric products")
-    eye = np.linalg.inv(view)[:3, 3].copy()
-    check_bytes(height * width * 36, f"the interpolated attributes of a {width}x{height} image")
-    # Written whole by the kernel (zeros on background), in parallel: no clearing pass; on
-    # recycled buffers (shadowlab.core.pool), as the outputs below.
-    position = take((height, width, 3), np.float32)
-    normal = take((height, width, 3), np.float32)
-    geometric_normal = take((height, width, 3), np.float32)
-    tid = np.ascontiguousarray(tid, dtype=np.int32)
-    if materials is None:
-        materials = (np.empty(0, dtype=np.int32), np.empty((0, 3), dtype=np.float32))
-        mask, mesh_id, albedo = (np.empty((0, 0), dtype=np.bool_), np.empty((0, 0), dtype=np.int32),
-                                 np.empty((0, 0, 3), dtype=np.float32))
-        outputs = (None, None, None)
-    else:
-        materials = (np.ascontiguousarray(materials[0], dtype=np.int32),
-                     np.ascontiguousarray(materials[1], dtype=np.float32))
-        mask = take((height, width), np.bool_)
-        mesh_id = take((height, width), np.int32)
-        albedo = take((height, width, 3), np.float32)
-        outputs = (mask, mesh_id, albedo)
-    bad = np.empty(height, dtype=np.int64)
-    if tris.shape[0]:
-        # The same expression, operation for operation, as a per-pixel 2 (col + 0.5) / W - 1.
-        x_ndcs = 2.0 * (np.arange(width, dtype=np.float64) + 0.5) / width - 1.0
-        run_items(_interpolate_kernel, height, tid, tris, normals, clip_from_world, eye, x_ndcs, height, position,
-                  normal, geometric_normal, materials, mask, mesh_id, albedo, bad)
-    else:
-        position[:], normal[:], geometric_normal[:] = 0.0, 0.0, 0.0
-        if mask.size:
-            mask[:], mesh_id[:], albedo[:] = False, -1, 0.0
-    rows = np.flatnonzero(bad >= 0) if tris.shape[0] else ()
-    if len(rows):
-        row, col = int(rows[0]), int(bad[rows[0]])
-        raise ParameterError(f"pixel (row {row}, col {col}): its triangle does not project onto "
-                             f"it (ids must come from rasterize with the same matrices): its position is not "
-                             f"finite")
-    return (position, normal, geometric_normal) + outputs
-
-
-@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
-def _material_row(tri_id, triangle_mesh_id, albedos, mask, mesh_id, albedo, row):
-    """Coverage mask, mesh id and albedo of each pixel of ``row`` from its triangle id (-1 / 0 on
-    background)."""
-    for col in range(tri_id.shape[1]):
-        t = tri_id[row, col]
-        mask[row, col] = t >= 0
-        m = triangle_mesh_id[t] if t >= 0 else -1
-        mesh_id[row, col] = m
-        for k in range(3):
-            albedo[row, col, k] = albedos[m, k] if m >= 0 else 0.0
-
-
 def render_gbuffer(scene: Scene) -> GBuffer:
     """Rasterize the scene from the camera and fill every G-buffer channel."""
     if not isinstance(scene, Scene):
@@ -581,7 +367,7 @@ def render_gbuffer(scene: Scene) -> GBuffer:
     raster = RasterResult(take(shape, np.float32), empty_map(np.float32), take(shape, np.float32),
                           take(shape, np.int32))
     rasterize_into(tris, check_matrix("view_from_world", view), check_matrix("clip_from_view", proj), raster, soup[2])
-    position, normal, geometric_normal, mask, mesh_id, albedo = _interpolate(
+    position, normal, geometric_normal, mask, mesh_id, albedo = interpolate_attributes(
         raster.triangle_id, tris, soup[1], view, proj, (scene.triangle_mesh_id(), scene.albedos()), soup)
     return GBuffer(position=position, normal=normal, geometric_normal=geometric_normal, albedo=albedo,
                    depth=raster.depth, linear_depth=raster.linear_depth, triangle_id=raster.triangle_id,

@@ -30,7 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...vocab.errors import ParameterError
-from ...core.buffers import GBuffer, interpolate
+from ...core.buffers import GBuffer
+from ...core.interpolation import interpolate
 from ...core.raster import rasterize
 from ...core.shading import light_directions
 from ...core.techniques import visibility
