@@ -7,6 +7,7 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from shadowlab.core import raster
 from shadowlab.core.raster import rasterize
 from shadowlab.vocab.errors import ParameterError
 from shadowlab.vocab.transforms import look_at, ortho, perspective
@@ -196,6 +197,35 @@ def test_wide_and_narrow_triangles_match_naive(tris_2d):
     proj = ortho(0.0, width, 0.0, height, -1.0, 1.0)
     tris = [[[x * 0.5, height - y * 0.5, -0.1 * (k % 3) - 0.05] for x, y in t] for k, t in enumerate(tris_2d)]
     assert_matches_naive(np.array(tris), np.eye(4), proj, width, height)
+
+
+def test_depth_ties_and_second_depth_over_long_spans():
+    """Spans far longer than LONG_SPAN (the vectorised depth test): two coplanar quads that
+    overlap (the lower id wins the tie, the other's depth becomes the second depth) and a
+    nearer quad over both, against each quad rasterized alone."""
+    width, height = 40, 8
+    proj = ortho(0.0, width, 0.0, height, -1.0, 1.0)
+
+    def quad(c0, c1, z):
+        a, b, c, d = [c0, 0.0, z], [c1, 0.0, z], [c1, height, z], [c0, height, z]
+        return [[a, b, c], [a, c, d]]
+
+    quads = [quad(2, 30, -0.5), quad(10, 38, -0.5), quad(20, 25, -0.2)]
+    alone = [rasterize(np.array(q), np.eye(4), proj, width, height) for q in quads]
+    assert max(int((r.triangle_id[0] >= 0).sum()) for r in alone) > 3 * raster.LONG_SPAN
+    got = rasterize(np.array(sum(quads, [])), np.eye(4), proj, width, height)
+    cover = [r.triangle_id >= 0 for r in alone]
+    far, near = alone[0].depth[cover[0]][0], alone[2].depth[cover[2]][0]
+    assert near < far
+    expect_quad = np.where(cover[2], 2, np.where(cover[0], 0, np.where(cover[1], 1, -1)))
+    np.testing.assert_array_equal(np.where(got.triangle_id >= 0, got.triangle_id // 2, -1), expect_quad)
+    np.testing.assert_array_equal(got.depth, np.where(cover[2], near, np.where(cover[0] | cover[1], far, 1.0)))
+    two_far = cover[0] & cover[1]
+    np.testing.assert_array_equal(got.second_depth, np.where(cover[2] & (cover[0] | cover[1]), far,
+                                                             np.where(two_far, far, 1.0)))
+    np.testing.assert_array_equal(got.linear_depth, np.where(cover[2], alone[2].linear_depth,
+                                                             np.where(cover[0], alone[0].linear_depth,
+                                                                      alone[1].linear_depth)))
 
 
 @pytest.mark.parametrize("maps", [(), ("second_depth",), ("linear_depth",), ("triangle_id",),

@@ -22,8 +22,11 @@ parallel result is bit-identical to the serial one whatever NUMBA_NUM_THREADS is
 Steps 1-3, the depth plane of step 5 and the binning into bands are the triangle setup,
 :mod:`shadowlab.core.raster_setup`; the inner loop is ``_raster_band`` here (narrow triangles
 find each row's span by stepping the edge functions across their bounding box, wide ones by
-solving each edge for its crossing column: the same exact set). The second depth, linear
-depth and triangle id are optional outputs (``maps=``); the kept maps do not depend on it.
+solving each edge for its crossing column: the same exact set). A span longer than
+``LONG_SPAN`` columns takes ``_depth_span``, the same depth test without branches, which LLVM
+vectorises (every texel of the span is stored, unchanged where the test fails). The second
+depth, linear depth and triangle id are optional outputs (``maps=``); the kept maps do not
+depend on it.
 """
 from __future__ import annotations
 
@@ -44,6 +47,9 @@ from .raster_setup import (GUARD_BAND_PX, HALF_PIXEL, PLANE_DZDX, PLANE_DZDY, PL
 
 # Rows per parallel work item: small enough to balance 2 cores, large enough to amortise.
 BAND_ROWS = 16
+# Spans of more than this many columns take the vectorised depth test (a vector loop's entry
+# costs more than a short span's scalar pixels: the heavy scene's 1-3 texel spans stay scalar).
+LONG_SPAN = 7
 # Triangles whose bounding box is at most this many columns wide are scanned box-wise.
 SMALL_SPAN = 16
 
@@ -106,6 +112,37 @@ def _linear_from_window(d, m22, m23, m32, m33):
     z_ndc = 2.0 * d - 1.0
     z_view = (m23 - z_ndc * m33) / (z_ndc * m32 - m22)
     return -z_view
+
+
+@njit(cache=True, _nrt=False, error_model="numpy", forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+def _depth_span(maps, keep, row, id_row, col_lo, col_hi, tid, plane, depth_coeffs):
+    """The depth test of triangle ``tid`` over columns [col_lo, col_hi] of ``row``, as
+    ``_raster_band``'s pixel loop but without branches (every texel of the span is stored,
+    unchanged where the test fails) so LLVM vectorises it. ``maps``: (depth, second_depth,
+    linear_depth, ids) as in _raster_band, ``keep``: (keep_second, keep_linear); ``plane``:
+    (z0, dzdx, dzdy, fx0, fpy) of the window-depth plane and the row's centre."""
+    depth, second_depth, linear_depth, ids = maps
+    keep_second, keep_linear = keep
+    z0, dzdx, dzdy, fx0, fpy = plane
+    m22, m23, m32, m33 = depth_coeffs[0], depth_coeffs[1], depth_coeffs[2], depth_coeffs[3]
+    r, ir = np.uint64(row), np.uint64(id_row)
+    for col in range(col_lo, col_hi + 1):
+        c = np.uint64(col)
+        fpx = (col + 0.5) - fx0
+        z64 = z0 + dzdx * fpx + dzdy * fpy
+        z64 = min(max(z64, 0.0), 1.0)
+        z = np.float32(z64)
+        d = depth[r, c]
+        cur = ids[ir, c]
+        win = (z < d) | ((z == d) & (tid < cur))
+        depth[r, c] = z if win else d
+        ids[ir, c] = tid if win else cur
+        if keep_second:
+            s = second_depth[r, c]
+            second_depth[r, c] = d if win else (z if z < s else s)
+        if keep_linear:
+            lin = np.float32(_linear_from_window(z64, m22, m23, m32, m33))
+            linear_depth[r, c] = lin if win else linear_depth[r, c]
 
 
 @njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
@@ -198,6 +235,10 @@ def _raster_band(band, band_rows, items, start, stop, subs, target, band_id, dep
                 col_lo, col_hi = _edge_span(py, x2, y2, dxc, dyc, tc, ic, col_lo, col_hi, width)
             fpy = (row + 0.5) - fy0
             id_row = row - id_row0
+            if col_hi - col_lo >= LONG_SPAN:  # at least LONG_SPAN + 1 columns
+                _depth_span((depth, second_depth, linear_depth, ids), (keep_second, keep_linear), row, id_row, col_lo,
+                            col_hi, tid, (z0, dzdx, dzdy, fx0, fpy), depth_coeffs)
+                continue
             for col in range(col_lo, col_hi + 1):
                 fpx = (col + 0.5) - fx0
                 z64 = z0 + dzdx * fpx + dzdy * fpy
