@@ -87,13 +87,11 @@ def test_arbitrary_ids_degenerate_and_back_facing_triangles():
             n = int(rng.integers(1, 3 * LONG_RUN + 1))
             tid[row, col:col + n] = rng.integers(-1, 12)
             col += n
-    got = interpolate_attributes(tid, tris, normals, cam.view_from_world, cam.clip_from_view,
-                                 (np.arange(12, dtype=np.int32) % 3, rng.uniform(0, 1, (3, 3))))
-    expected, bad = naive_interpolate(tid, tris, normals, cam.view_from_world, cam.clip_from_view,
-                                      np.arange(12) % 3, rng.uniform(0, 1, (3, 3)))
+    mesh_of, albedos = np.arange(12, dtype=np.int32) % 3, rng.uniform(0, 1, (3, 3)).astype(np.float32)
+    got = interpolate_attributes(tid, tris, normals, cam.view_from_world, cam.clip_from_view, (mesh_of, albedos))
+    expected, bad = naive_interpolate(tid, tris, normals, cam.view_from_world, cam.clip_from_view, mesh_of, albedos)
     assert (bad < 0).all()
-    assert_same_bits(got[:3], expected[:3])
-    assert_same_bits(got[3:5], expected[3:5])
+    assert_same_bits(got, expected)
     lengths = run_lengths(tid)
     assert (lengths >= LONG_RUN).any() and (lengths < LONG_RUN).any()
     covered = tid >= 0
