@@ -7,7 +7,6 @@ import trimesh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from shadowlab.core import raster
 from shadowlab.core.raster import rasterize
 from shadowlab.vocab.errors import ParameterError
 from shadowlab.vocab.transforms import look_at, ortho, perspective
@@ -200,9 +199,9 @@ def test_wide_and_narrow_triangles_match_naive(tris_2d):
 
 
 def test_depth_ties_and_second_depth_over_long_spans():
-    """Spans far longer than LONG_SPAN (the vectorised depth test): two coplanar quads that
-    overlap (the lower id wins the tie, the other's depth becomes the second depth) and a
-    nearer quad over both, against each quad rasterized alone."""
+    """Spans far longer than a vector iteration of the depth test (8 texels): two coplanar
+    quads that overlap (the lower id wins the tie, the other's depth becomes the second depth)
+    and a nearer quad over both, against each quad rasterized alone."""
     width, height = 40, 8
     proj = ortho(0.0, width, 0.0, height, -1.0, 1.0)
 
@@ -212,7 +211,7 @@ def test_depth_ties_and_second_depth_over_long_spans():
 
     quads = [quad(2, 30, -0.5), quad(10, 38, -0.5), quad(20, 25, -0.2)]
     alone = [rasterize(np.array(q), np.eye(4), proj, width, height) for q in quads]
-    assert max(int((r.triangle_id[0] >= 0).sum()) for r in alone) > 3 * raster.LONG_SPAN
+    assert max(int((r.triangle_id[0] >= 0).sum()) for r in alone) > 3 * 8
     got = rasterize(np.array(sum(quads, [])), np.eye(4), proj, width, height)
     cover = [r.triangle_id >= 0 for r in alone]
     far, near = alone[0].depth[cover[0]][0], alone[2].depth[cover[2]][0]

@@ -22,9 +22,9 @@ parallel result is bit-identical to the serial one whatever NUMBA_NUM_THREADS is
 Steps 1-3, the depth plane of step 5 and the binning into bands are the triangle setup,
 :mod:`shadowlab.core.raster_setup`; the inner loop is ``_raster_band`` here (narrow triangles
 find each row's span by stepping the edge functions across their bounding box, wide ones by
-solving each edge for its crossing column: the same exact set). A span longer than
-``LONG_SPAN`` columns takes ``_depth_span``, the same depth test without branches, which LLVM
-vectorises (every texel of the span is stored, unchanged where the test fails). The second
+solving each edge for its crossing column: the same exact set). Each span's depth test is
+``_depth_span``, written without branches so LLVM vectorises it (every texel of the span is
+stored, unchanged where the test fails); a short span runs its scalar remainder. The second
 depth, linear depth and triangle id are optional outputs (``maps=``); the kept maps do not
 depend on it.
 """
@@ -47,9 +47,6 @@ from .raster_setup import (GUARD_BAND_PX, HALF_PIXEL, PLANE_DZDX, PLANE_DZDY, PL
 
 # Rows per parallel work item: small enough to balance 2 cores, large enough to amortise.
 BAND_ROWS = 16
-# Spans of more than this many columns take the vectorised depth test (a vector loop's entry
-# costs more than a short span's scalar pixels: the heavy scene's 1-3 texel spans stay scalar).
-LONG_SPAN = 7
 # Triangles whose bounding box is at most this many columns wide are scanned box-wise.
 SMALL_SPAN = 16
 
@@ -116,9 +113,9 @@ def _linear_from_window(d, m22, m23, m32, m33):
 
 @njit(cache=True, _nrt=False, error_model="numpy", forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 def _depth_span(maps, keep, row, id_row, col_lo, col_hi, tid, plane, depth_coeffs):
-    """The depth test of triangle ``tid`` over columns [col_lo, col_hi] of ``row``, as
-    ``_raster_band``'s pixel loop but without branches (every texel of the span is stored,
-    unchanged where the test fails) so LLVM vectorises it. ``maps``: (depth, second_depth,
+    """The depth test of triangle ``tid`` over columns [col_lo, col_hi] of ``row``: GL_LESS, ties
+    to the lower id, the loser's depth kept as the second depth, written without branches (every
+    texel of the span is stored, unchanged where the test fails) so LLVM vectorises it. ``maps``: (depth, second_depth,
     linear_depth, ids) as in _raster_band, ``keep``: (keep_second, keep_linear); ``plane``:
     (z0, dzdx, dzdy, fx0, fpy) of the window-depth plane and the row's centre."""
     depth, second_depth, linear_depth, ids = maps
@@ -164,7 +161,6 @@ def _raster_band(band, band_rows, items, start, stop, subs, target, band_id, dep
     keep_id = tri_id.shape[0] != 0
     ids = tri_id if keep_id else band_id
     sub_x, sub_y, sub_plane, sub_tri = subs
-    m22, m23, m32, m33 = depth_coeffs[0], depth_coeffs[1], depth_coeffs[2], depth_coeffs[3]
     row_lo = band * band_rows
     row_hi = min(row_lo + band_rows, height) - 1
     id_row0 = 0 if keep_id else row_lo  # ids[row - id_row0] is this band's row
@@ -235,25 +231,8 @@ def _raster_band(band, band_rows, items, start, stop, subs, target, band_id, dep
                 col_lo, col_hi = _edge_span(py, x2, y2, dxc, dyc, tc, ic, col_lo, col_hi, width)
             fpy = (row + 0.5) - fy0
             id_row = row - id_row0
-            if col_hi - col_lo >= LONG_SPAN:  # at least LONG_SPAN + 1 columns
-                _depth_span((depth, second_depth, linear_depth, ids), (keep_second, keep_linear), row, id_row, col_lo,
-                            col_hi, tid, (z0, dzdx, dzdy, fx0, fpy), depth_coeffs)
-                continue
-            for col in range(col_lo, col_hi + 1):
-                fpx = (col + 0.5) - fx0
-                z64 = z0 + dzdx * fpx + dzdy * fpy
-                z64 = min(max(z64, 0.0), 1.0)
-                z = np.float32(z64)
-                d = depth[row, col]
-                if z < d or (z == d and tid < ids[id_row, col]):
-                    depth[row, col] = z
-                    ids[id_row, col] = tid
-                    if keep_second:
-                        second_depth[row, col] = d
-                    if keep_linear:
-                        linear_depth[row, col] = np.float32(_linear_from_window(z64, m22, m23, m32, m33))
-                elif keep_second and z < second_depth[row, col]:
-                    second_depth[row, col] = z
+            _depth_span((depth, second_depth, linear_depth, ids), (keep_second, keep_linear), row, id_row, col_lo,
+                        col_hi, tid, (z0, dzdx, dzdy, fx0, fpy), depth_coeffs)
 
 
 @njit(cache=True, nogil=True)
