@@ -8,6 +8,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shadowlab.core.raster import rasterize
+from shadowlab.core.raster_setup import VERTEX_BLOCK
 from shadowlab.vocab.errors import ParameterError
 from shadowlab.vocab.transforms import look_at, ortho, perspective
 
@@ -117,6 +118,27 @@ def test_closed_mesh_is_covered_twice_or_not_at_all(subdivisions, eye):
     count = coverage_count(tris, view, proj, 40, 40)
     assert set(np.unique(count)) <= {0, 2}
     assert (count == 2).sum() > 200
+
+
+def test_blocks_of_clipped_and_unclipped_triangles_match_naive():
+    """Over a thousand triangles, a quarter crossing the near plane or behind the eye, so the
+    setup's vectorised blocks of VERTEX_BLOCK triangles mix both paths and end mid-block."""
+    rng = np.random.default_rng(7)
+    n = 3 * VERTEX_BLOCK + 77
+    centres = rng.uniform([-2.0, -1.5, -4.0], [2.0, 1.5, 1.5], size=(n, 1, 3))
+    tris = centres + rng.normal(scale=0.25, size=(n, 3, 3))
+    crossing = rng.random(n) < 0.25
+    tris[crossing, 0, 2] = rng.uniform(3.5, 6.0, size=crossing.sum())  # one vertex behind the eye (z = 3)
+    assert_matches_naive(tris, VIEW, PROJ, 16, 12)
+
+
+def test_vertices_at_the_clip_space_origin_are_not_divided_by_w():
+    """A singular clip_from_world (zero w row) puts these vertices at the clip-space origin, the
+    only point inside every clipping plane with w = 0: they are dropped, not divided by 0."""
+    proj = np.diag([1.0, 1.0, 1.0, 0.0])
+    tris = np.zeros((VERTEX_BLOCK + 3, 3, 3))
+    r = rasterize(tris, np.eye(4), proj, 8, 6)
+    assert (r.triangle_id == -1).all() and (r.depth == 1.0).all()
 
 
 def test_row_zero_is_the_top_and_fill_rule_is_top_left():

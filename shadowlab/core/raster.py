@@ -41,12 +41,10 @@ from ..vocab.constants import MAX_COORDINATE, MAX_SIDE, MAX_TRIANGLES
 from ..vocab.errors import ParameterError, show
 from .parallel import run_items
 from .pool import check_bytes, take
-from .raster_setup import (GUARD_BAND_PX, HALF_PIXEL, PLANE_DZDX, PLANE_DZDY, PLANE_X0, PLANE_Y0, PLANE_Z0,
-                           SUB_TRIANGLE_BYTES, SUBPIXEL, SubTriangles, bin_sub_triangles, setup_chunks,
+from .raster_setup import (BAND_ROWS, GUARD_BAND_PX, HALF_PIXEL, PLANE_DZDX, PLANE_DZDY, PLANE_X0, PLANE_Y0,
+                           PLANE_Z0, SUB_TRIANGLE_BYTES, SUBPIXEL, SubTriangles, bin_sub_triangles, setup_chunks,
                            setup_kernel, sub_triangles)
 
-# Rows per parallel work item: small enough to balance 2 cores, large enough to amortise.
-BAND_ROWS = 16
 # Triangles whose bounding box is at most this many columns wide are scanned box-wise.
 SMALL_SPAN = 16
 
@@ -410,7 +408,7 @@ def rasterize_into(tris: np.ndarray, view: np.ndarray, proj: np.ndarray, target:
                         take(n_sub, np.int32))
     if n_sub:
         run_items(setup_kernel, n_chunks, tris, m, width, height, gx, gy, counts, offsets, subs, False)
-    band_start, items = bin_sub_triangles(subs, height, BAND_ROWS)
+    band_start, items = bin_sub_triangles(subs, height)
     # Cleared by the kernel (1.0, 1.0, +inf, -1), band by band.
     depth_coeffs = np.array([proj[2, 2], proj[2, 3], proj[3, 2], proj[3, 3]])
     run_items(_raster_kernel, band_start.shape[0] - 1, band_start, items, BAND_ROWS, subs, target, depth_coeffs)

@@ -5,6 +5,10 @@ perspective divide and snapping) and the per-triangle part of step 5 (the window
 plane), done once per triangle so the band loop only walks pixels. The result is a
 :class:`SubTriangles` record, then :func:`bin_sub_triangles` lists, per band of rows, the
 sub-triangles overlapping it in input order.
+
+The vertices are transformed, tested against the clipping planes and divided by w
+VERTEX_BLOCK triangles at a time, in one loop LLVM vectorises (``_vertices_block``); the rest
+(snapping, the fan of a clipped polygon, the depth plane) runs per triangle, inlined.
 """
 from __future__ import annotations
 
@@ -25,8 +29,14 @@ HALF_PIXEL = SUBPIXEL // 2
 GUARD_BAND_PX = 1 << 21
 # Maximum vertices of a triangle clipped by 6 planes (3 + 6).
 MAX_CLIP_VERTS = 9
+# Rows per band, the rasterizer's parallel work item (raster._raster_band): small enough to
+# balance 2 cores, large enough to amortise.
+BAND_ROWS = 16
 # Triangles per parallel work item of the setup and binning passes.
 SETUP_CHUNK = 4096
+# Triangles whose vertices one vectorised loop transforms before the per-triangle setup: their
+# scratch (9 float64 each) stays in the L1 cache.
+VERTEX_BLOCK = 256
 # Depth plane columns of SubTriangles.plane.
 PLANE_Z0, PLANE_DZDX, PLANE_DZDY, PLANE_X0, PLANE_Y0 = range(5)
 # Bytes of one sub-triangle (x, y: 3 int32 each, plane: 5 float64, tri: int32) and of its
@@ -219,89 +229,118 @@ def _emit_fan(snapped, n, tri_index, width, height, subs, start):
     return count
 
 
-@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
-def _trivially_inside(tri, m, gx, gy):
-    """True when all three vertices are inside every clipping plane (no clipping needed)."""
-    for i in range(3):
-        x = m[0, 0] * tri[i, 0] + m[0, 1] * tri[i, 1] + m[0, 2] * tri[i, 2] + m[0, 3]
-        y = m[1, 0] * tri[i, 0] + m[1, 1] * tri[i, 1] + m[1, 2] * tri[i, 2] + m[1, 3]
-        z = m[2, 0] * tri[i, 0] + m[2, 1] * tri[i, 1] + m[2, 2] * tri[i, 2] + m[2, 3]
-        w = m[3, 0] * tri[i, 0] + m[3, 1] * tri[i, 1] + m[3, 2] * tri[i, 2] + m[3, 3]
-        if z + w < 0.0 or w - z < 0.0 or x + gx * w < 0.0 or gx * w - x < 0.0 or y + gy * w < 0.0 or gy * w - y < 0.0:
-            return False
-    return True
-
-
 # A callee only kernels call: no Python or C entry point to compile.
 _callee = njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+# Device functions LLVM inlines into a vectorised loop: no branches, no bounds-error paths.
+_vector_callee = njit(cache=True, _nrt=False, error_model="numpy", forceinline=True, no_cpython_wrapper=True,
+                      no_cfunc_wrapper=True)
 
 
-@_callee
-def _emit_unclipped(tri, m, width, height, gx, gy, t, subs, slot):
-    """The write pass of a triangle inside every clipping plane (almost every triangle), into
-    ``slot``: _clip_triangle, _snap_polygon and _emit_fan's steps for an unclipped triangle,
-    the same expressions on scalars instead of the polygon scratch, so the same sub-triangle
-    (63 against 100 ms for the heavy bench scene's million triangles, one thread).
-    Returns False, writing nothing, when a vertex is outside a plane or has w <= 0 (the caller
-    clips the triangle); marks the slot empty when the triangle covers no pixel centre."""
-    sub_tri = subs.tri
-    fx0 = fy0 = fx1 = fy1 = fx2 = fy2 = z0 = z1 = z2 = 0.0
-    sx0 = sy0 = sx1 = sy1 = sx2 = sy2 = np.int64(0)
-    for i in range(3):
-        x = m[0, 0] * tri[i, 0] + m[0, 1] * tri[i, 1] + m[0, 2] * tri[i, 2] + m[0, 3]
-        y = m[1, 0] * tri[i, 0] + m[1, 1] * tri[i, 1] + m[1, 2] * tri[i, 2] + m[1, 3]
-        z = m[2, 0] * tri[i, 0] + m[2, 1] * tri[i, 1] + m[2, 2] * tri[i, 2] + m[2, 3]
-        w = m[3, 0] * tri[i, 0] + m[3, 1] * tri[i, 1] + m[3, 2] * tri[i, 2] + m[3, 3]
-        if not w > 0.0 or z + w < 0.0 or w - z < 0.0 or x + gx * w < 0.0 or gx * w - x < 0.0 or \
-                y + gy * w < 0.0 or gy * w - y < 0.0:
-            return False
-        fx = (x / w + 1.0) * 0.5 * width
-        fy = (1.0 - y / w) * 0.5 * height
-        sx, sy, zw = np.int64(round(fx * SUBPIXEL)), np.int64(round(fy * SUBPIXEL)), 0.5 * (z / w) + 0.5
-        if i == 0:
-            fx0, fy0, sx0, sy0, z0 = fx, fy, sx, sy, zw
-        elif i == 1:
-            fx1, fy1, sx1, sy1, z1 = fx, fy, sx, sy, zw
-        else:
-            fx2, fy2, sx2, sy2, z2 = fx, fy, sx, sy, zw
+class WindowVertices(NamedTuple):
+    """Scratch of one block of VERTEX_BLOCK triangles (the setup's first, vectorised step): for
+    vertex i of the block's triangle k, at [i * VERTEX_BLOCK + k], the unsnapped window position
+    fx, fy (pixels, row 0 at the top) and window depth z (float64); ``inside[k]`` is 1 when all
+    three vertices are inside every clipping plane (``positive[k]``: and have w > 0)."""
+
+    fx: np.ndarray
+    fy: np.ndarray
+    z: np.ndarray
+    inside: np.ndarray
+    positive: np.ndarray
+
+
+@_vector_callee
+def _vertices_block(flat, m, gx, gy, width, height, t_lo, t_hi, verts, project):
+    """Transform the vertices of triangles [t_lo, t_hi) (at most VERTEX_BLOCK; ``flat``: the
+    (T * 9,) world positions) to clip space, test them against the clipping planes and, with
+    ``project``, divide them into window coordinates, into ``verts`` (a WindowVertices). One
+    loop over the triangles, without branches, so LLVM computes four at a time; the arithmetic
+    is _clip_triangle's and _snap_polygon's, operation for operation."""
+    fxs, fys, zs, inside, positive = verts
+    m00, m01, m02, m03 = m[0, 0], m[0, 1], m[0, 2], m[0, 3]
+    m10, m11, m12, m13 = m[1, 0], m[1, 1], m[1, 2], m[1, 3]
+    m20, m21, m22, m23 = m[2, 0], m[2, 1], m[2, 2], m[2, 3]
+    m30, m31, m32, m33 = m[3, 0], m[3, 1], m[3, 2], m[3, 3]
+    for t in range(t_lo, t_hi):
+        k = np.uint64(t - t_lo)
+        all_in = True
+        all_positive = True
+        for i in range(3):
+            b = np.uint64(t) * np.uint64(9) + np.uint64(3 * i)
+            px, py, pz = flat[b], flat[b + np.uint64(1)], flat[b + np.uint64(2)]
+            x = m00 * px + m01 * py + m02 * pz + m03
+            y = m10 * px + m11 * py + m12 * pz + m13
+            z = m20 * px + m21 * py + m22 * pz + m23
+            w = m30 * px + m31 * py + m32 * pz + m33
+            out = (z + w < 0.0) | (w - z < 0.0) | (x + gx * w < 0.0) | (gx * w - x < 0.0) | \
+                (y + gy * w < 0.0) | (gy * w - y < 0.0)
+            all_in = all_in & (not out)
+            all_positive = all_positive & (w > 0.0)
+            if project:
+                v = np.uint64(i * VERTEX_BLOCK) + k
+                fxs[v] = (x / w + 1.0) * 0.5 * width
+                fys[v] = (1.0 - y / w) * 0.5 * height
+                zs[v] = 0.5 * (z / w) + 0.5
+        inside[k] = all_in
+        positive[k] = all_positive
+
+
+# Inlined by LLVM: the call passed its three records' 60 words on the stack per triangle.
+@njit(cache=True, forceinline=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+def _emit_unclipped(verts, k, width, height, t, subs, slot):
+    """The write pass of a triangle inside every clipping plane with w > 0 (almost every
+    triangle), block entry ``k`` of ``verts``, into ``slot``: _snap_polygon's rounding and
+    _emit_fan's steps for an unclipped triangle on scalars instead of the polygon scratch, so
+    the same sub-triangle. Marks the slot empty when the triangle covers no pixel centre."""
+    fxs, fys, zs = verts.fx, verts.fy, verts.z
+    fx0, fx1, fx2 = fxs[k], fxs[VERTEX_BLOCK + k], fxs[2 * VERTEX_BLOCK + k]
+    fy0, fy1, fy2 = fys[k], fys[VERTEX_BLOCK + k], fys[2 * VERTEX_BLOCK + k]
+    z0, z1, z2 = zs[k], zs[VERTEX_BLOCK + k], zs[2 * VERTEX_BLOCK + k]
+    sx0, sy0 = np.int64(round(fx0 * SUBPIXEL)), np.int64(round(fy0 * SUBPIXEL))
+    sx1, sy1 = np.int64(round(fx1 * SUBPIXEL)), np.int64(round(fy1 * SUBPIXEL))
+    sx2, sy2 = np.int64(round(fx2 * SUBPIXEL)), np.int64(round(fy2 * SUBPIXEL))
     area = (sx1 - sx0) * (sy2 - sy0) - (sx2 - sx0) * (sy1 - sy0)
     col_lo = max((min(sx0, min(sx1, sx2)) - HALF_PIXEL + SUBPIXEL - 1) // SUBPIXEL, 0)
     col_hi = min((max(sx0, max(sx1, sx2)) - HALF_PIXEL) // SUBPIXEL, width - 1)
     row_lo = max((min(sy0, min(sy1, sy2)) - HALF_PIXEL + SUBPIXEL - 1) // SUBPIXEL, 0)
     row_hi = min((max(sy0, max(sy1, sy2)) - HALF_PIXEL) // SUBPIXEL, height - 1)
     if area == 0 or col_lo > col_hi or row_lo > row_hi:
-        sub_tri[slot] = -1
-        return True
+        subs.tri[slot] = -1
+        return
     if area < 0:  # positive signed area: vertices 1 and 2 swapped, as _emit_fan does
         sx1, sx2, sy1, sy2, z1, z2, fx1, fx2, fy1, fy2 = sx2, sx1, sy2, sy1, z2, z1, fx2, fx1, fy2, fy1
     _store_sub_triangle(subs, slot, t, sx0, sx1, sx2, sy0, sy1, sy2, z0, z1, z2, fx0, fx1, fx2, fy0, fy1, fy2)
-    return True
 
 
 @njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
-def _setup_chunk(triangles, clip_from_world, width, height, gx, gy, counts, offsets, subs, count_only, chunk, poly,
-                 scratch, snapped):
+def _setup_chunk(triangles, flat, clip_from_world, width, height, gx, gy, counts, offsets, subs, count_only, chunk,
+                 poly, scratch, snapped, verts):
     """Triangles ``chunk * SETUP_CHUNK`` up to the next chunk of :func:`setup_kernel`, with its
-    scratch (poly, scratch: (MAX_CLIP_VERTS, 4); snapped: a SnappedPolygon)."""
+    scratch (poly, scratch: (MAX_CLIP_VERTS, 4); snapped: a SnappedPolygon; verts: a
+    WindowVertices), VERTEX_BLOCK triangles at a time; ``flat``: ``triangles`` as (T * 9,)."""
     n_tris = triangles.shape[0]
     sub_tri = subs.tri
-    for t in range(chunk * SETUP_CHUNK, min((chunk + 1) * SETUP_CHUNK, n_tris)):
-        if count_only and _trivially_inside(triangles[t], clip_from_world, gx, gy):
-            counts[t] = 1  # reserve one slot; the write pass marks it dead if it covers nothing
-            continue
-        if not count_only and counts[t] == 1 and _emit_unclipped(triangles[t], clip_from_world, width, height, gx,
-                                                                 gy, t, subs, offsets[t]):
-            continue
-        n = _clip_triangle(triangles[t], clip_from_world, gx, gy, poly, scratch)
-        if n < 3:
-            if not count_only and counts[t] > 0:
-                sub_tri[offsets[t]] = -1  # a reserved slot that turned out empty
-            continue
-        _snap_polygon(poly, n, width, height, snapped)
-        if count_only:
-            counts[t] = _emit_fan(snapped, n, t, width, height, subs, np.int64(0))
-        elif _emit_fan(snapped, n, t, width, height, subs, offsets[t]) < counts[t]:
-            sub_tri[offsets[t]] = -1  # the reserved slot of an unclipped triangle stays empty
+    for t_lo in range(chunk * SETUP_CHUNK, min((chunk + 1) * SETUP_CHUNK, n_tris), VERTEX_BLOCK):
+        t_hi = min(t_lo + VERTEX_BLOCK, n_tris)
+        _vertices_block(flat, clip_from_world, gx, gy, width, height, t_lo, t_hi, verts, not count_only)
+        for t in range(t_lo, t_hi):
+            k = t - t_lo
+            if count_only and verts.inside[k]:
+                counts[t] = 1  # reserve one slot; the write pass marks it dead if it covers nothing
+                continue
+            if not count_only and counts[t] == 1 and verts.inside[k] and verts.positive[k]:
+                _emit_unclipped(verts, k, width, height, t, subs, offsets[t])
+                continue
+            n = _clip_triangle(triangles[t], clip_from_world, gx, gy, poly, scratch)
+            if n < 3:
+                if not count_only and counts[t] > 0:
+                    sub_tri[offsets[t]] = -1  # a reserved slot that turned out empty
+                continue
+            _snap_polygon(poly, n, width, height, snapped)
+            if count_only:
+                counts[t] = _emit_fan(snapped, n, t, width, height, subs, np.int64(0))
+            elif _emit_fan(snapped, n, t, width, height, subs, offsets[t]) < counts[t]:
+                sub_tri[offsets[t]] = -1  # the reserved slot of an unclipped triangle stays empty
 
 
 @njit(cache=True, nogil=True)
@@ -317,9 +356,12 @@ def setup_kernel(triangles, clip_from_world, width, height, gx, gy, counts, offs
     scratch = np.empty((MAX_CLIP_VERTS, 4))
     snapped = SnappedPolygon(np.empty(MAX_CLIP_VERTS, dtype=np.int64), np.empty(MAX_CLIP_VERTS, dtype=np.int64),
                              np.empty(MAX_CLIP_VERTS), np.empty(MAX_CLIP_VERTS), np.empty(MAX_CLIP_VERTS))
+    verts = WindowVertices(np.empty(3 * VERTEX_BLOCK), np.empty(3 * VERTEX_BLOCK), np.empty(3 * VERTEX_BLOCK),
+                           np.empty(VERTEX_BLOCK, dtype=np.uint8), np.empty(VERTEX_BLOCK, dtype=np.uint8))
+    flat = triangles.reshape(triangles.shape[0] * 9)
     for chunk in range(chunk_lo, chunk_hi):
-        _setup_chunk(triangles, clip_from_world, width, height, gx, gy, counts, offsets, subs, count_only, chunk,
-                     poly, scratch, snapped)
+        _setup_chunk(triangles, flat, clip_from_world, width, height, gx, gy, counts, offsets, subs, count_only,
+                     chunk, poly, scratch, snapped, verts)
 
 
 def setup_chunks(n_tris: int) -> int:
@@ -328,7 +370,7 @@ def setup_chunks(n_tris: int) -> int:
 
 
 @njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
-def _band_range(sub_y, s, height, band_rows):
+def _band_range(sub_y, s, height):
     """(first, last) band whose rows' centres sub-triangle s covers; first > last if none."""
     ymin = min(sub_y[s, 0], min(sub_y[s, 1], sub_y[s, 2]))
     ymax = max(sub_y[s, 0], max(sub_y[s, 1], sub_y[s, 2]))
@@ -337,18 +379,18 @@ def _band_range(sub_y, s, height, band_rows):
     r1 = min((np.int64(ymax) - HALF_PIXEL) // SUBPIXEL, height - 1)
     if r1 < r0:
         return np.int64(1), np.int64(0)
-    return r0 // band_rows, r1 // band_rows
+    return r0 // BAND_ROWS, r1 // BAND_ROWS  # a constant: shifts, not two 64-bit divisions per sub-triangle
 
 
 @njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
-def _bin_chunk(sub_y, sub_tri, height, band_rows, c, chunk_count, chunk_fill, items):
+def _bin_chunk(sub_y, sub_tri, height, c, chunk_count, chunk_fill, items):
     """Chunk c of the binning: with an empty ``items``, count into ``chunk_count[c, b]`` the
     sub-triangles overlapping band b; else write them from ``chunk_fill[c, b]`` on."""
     n = sub_y.shape[0]
     counting = items.shape[0] == 0
     for s in range(c * SETUP_CHUNK, min((c + 1) * SETUP_CHUNK, n)):
         if sub_tri[s] >= 0:
-            first, last = _band_range(sub_y, s, height, band_rows)
+            first, last = _band_range(sub_y, s, height)
             for b in range(first, last + 1):
                 if counting:
                     chunk_count[c, b] += 1
@@ -358,11 +400,11 @@ def _bin_chunk(sub_y, sub_tri, height, band_rows, c, chunk_count, chunk_fill, it
 
 
 @njit(cache=True, nogil=True)
-def _bin_kernel(sub_y, sub_tri, height, band_rows, chunk_count, items, chunk_lo, chunk_hi):
+def _bin_kernel(sub_y, sub_tri, height, chunk_count, items, chunk_lo, chunk_hi):
     """:func:`_bin_chunk` of chunks [chunk_lo, chunk_hi): counts into ``chunk_count`` when
     ``items`` is empty, else fills ``items`` from the per-band starts ``chunk_count`` holds."""
     for c in range(chunk_lo, chunk_hi):
-        _bin_chunk(sub_y, sub_tri, height, band_rows, c, chunk_count, chunk_count, items)
+        _bin_chunk(sub_y, sub_tri, height, c, chunk_count, chunk_count, items)
 
 
 @njit(cache=True)
@@ -380,16 +422,16 @@ def _bin_offsets(chunk_count, band_start):
     band_start[n_bands] = total
 
 
-def bin_sub_triangles(subs: SubTriangles, height: int, band_rows: int):
-    """(band_start, items): band b of ``band_rows`` rows draws sub-triangles
+def bin_sub_triangles(subs: SubTriangles, height: int):
+    """(band_start, items): band b of BAND_ROWS rows draws sub-triangles
     ``items[band_start[b]:band_start[b + 1]]``, in input order (empty slots left out)."""
-    n_bands = (height + band_rows - 1) // band_rows
+    n_bands = (height + BAND_ROWS - 1) // BAND_ROWS
     n_chunks = setup_chunks(subs.tri.shape[0])
     chunk_count = np.zeros((n_chunks, n_bands), dtype=np.int64)
-    run_items(_bin_kernel, n_chunks, subs.y, subs.tri, height, band_rows, chunk_count, np.empty(0, dtype=np.int64))
+    run_items(_bin_kernel, n_chunks, subs.y, subs.tri, height, chunk_count, np.empty(0, dtype=np.int64))
     band_start = np.empty(n_bands + 1, dtype=np.int64)
     _bin_offsets(chunk_count, band_start)
     items = np.empty(band_start[n_bands], dtype=np.int64)
     if items.shape[0]:
-        run_items(_bin_kernel, n_chunks, subs.y, subs.tri, height, band_rows, chunk_count, items)
+        run_items(_bin_kernel, n_chunks, subs.y, subs.tri, height, chunk_count, items)
     return band_start, items
