@@ -28,6 +28,7 @@ from ..vocab.errors import ParameterError, show
 from .memory import check_bytes
 from .parallel import run_items
 from .pool import take
+from .prefetch import prefetch
 from .raster import check_matrix, check_triangles, triangle_reach
 
 # interpolate's barycentric products are of two clip-space coordinates: each stays below this.
@@ -35,6 +36,9 @@ INTERPOLATE_CLIP_RANGE = 1e150
 # A triangle's run is measured (for the vector loop) when its pixel this far on has its id too:
 # 2 AVX2 iterations of 4 (4, 8 and 16 measured the same on the bench's small and heavy scenes).
 LONG_RUN = 8
+# When a run starts, the triangle this many pixels on is prefetched (heavy bench scene: 2-3
+# triangles ahead).
+PREFETCH_AHEAD = 8
 
 
 class Triangles(NamedTuple):
@@ -102,6 +106,19 @@ def _triangle_terms(tris, t, m, y_ndc):
             p0x, p0y, p0z, p1x, p1y, p1z, p2x, p2y, p2z,
             n[t, 0, 0], n[t, 0, 1], n[t, 0, 2], n[t, 1, 0], n[t, 1, 1], n[t, 1, 2], n[t, 2, 0], n[t, 2, 1], n[t, 2, 2],
             gx, gy, gz)
+
+
+@njit(forceinline=True, **_DEVICE)
+def _prefetch_triangle(tris, t, materials):
+    """Prefetch the cache lines triangle ``t``'s terms read: its corners, corner normals
+    (72 bytes each, two lines) and mesh id."""
+    k = np.int64(9) * t
+    prefetch(tris.corners, k)
+    prefetch(tris.corners, k + 8)
+    prefetch(tris.corner_normals, k)
+    prefetch(tris.corner_normals, k + 8)
+    if materials:
+        prefetch(tris.mesh_id, t)
 
 
 @njit(forceinline=True, **_DEVICE)
@@ -205,6 +222,11 @@ def _interpolate_row(tri_id, tris, pixels, out, row):
             continue
         if t != last:
             last = t
+            # The triangle a few pixels on: its corners start coming from memory now (a million
+            # triangles' corners miss the cache; each was a stall of its own).
+            ahead = tri_id[row, min(col + PREFETCH_AHEAD, width - 1)]
+            if ahead >= 0:
+                _prefetch_triangle(tris, ahead, materials)
             terms = _triangle_terms(tris, t, pixels.clip_from_world, y_ndc)
             m = tris.mesh_id[t] if materials else -1
             # A long run of this triangle: measured, so the vector loop covers it.
