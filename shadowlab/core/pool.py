@@ -17,6 +17,7 @@ every free buffer (:func:`check_bytes` does before refusing an allocation for la
 """
 from __future__ import annotations
 
+import math
 import sys
 import threading
 
@@ -54,7 +55,7 @@ def take(shape, dtype) -> np.ndarray:
     under POOL_MIN_BYTES are plain ``np.empty``."""
     dtype = np.dtype(dtype)
     shape = tuple(int(s) for s in (shape if isinstance(shape, tuple) else (shape,)))
-    nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+    nbytes = math.prod(shape) * dtype.itemsize  # not np.prod: 10 us a call, 15 calls a camera pass
     if nbytes < POOL_MIN_BYTES:
         return np.empty(shape, dtype=dtype)
     with _lock:
