@@ -250,12 +250,13 @@ class WindowVertices(NamedTuple):
 
 
 @_vector_callee
-def _vertices_block(flat, m, gx, gy, width, height, t_lo, t_hi, verts, project):
+def _vertices_block(flat, m, gx, gy, width, height, t_lo, t_hi, verts):
     """Transform the vertices of triangles [t_lo, t_hi) (at most VERTEX_BLOCK; ``flat``: the
-    (T * 9,) world positions) to clip space, test them against the clipping planes and, with
-    ``project``, divide them into window coordinates, into ``verts`` (a WindowVertices). One
-    loop over the triangles, without branches, so LLVM computes four at a time; the arithmetic
-    is _clip_triangle's and _snap_polygon's, operation for operation."""
+    (T * 9,) world positions) to clip space, test them against the clipping planes and divide
+    them into window coordinates, into ``verts`` (a WindowVertices). One loop over the
+    triangles, without branches, so LLVM computes four at a time; the arithmetic is
+    _clip_triangle's and _snap_polygon's, operation for operation. The counting pass divides
+    too: it waits on memory, and one loop compiles faster than two."""
     fxs, fys, zs, inside, positive = verts
     m00, m01, m02, m03 = m[0, 0], m[0, 1], m[0, 2], m[0, 3]
     m10, m11, m12, m13 = m[1, 0], m[1, 1], m[1, 2], m[1, 3]
@@ -276,11 +277,10 @@ def _vertices_block(flat, m, gx, gy, width, height, t_lo, t_hi, verts, project):
                 (y + gy * w < 0.0) | (gy * w - y < 0.0)
             all_in = all_in & (not out)
             all_positive = all_positive & (w > 0.0)
-            if project:
-                v = np.uint64(i * VERTEX_BLOCK) + k
-                fxs[v] = (x / w + 1.0) * 0.5 * width
-                fys[v] = (1.0 - y / w) * 0.5 * height
-                zs[v] = 0.5 * (z / w) + 0.5
+            v = np.uint64(i * VERTEX_BLOCK) + k
+            fxs[v] = (x / w + 1.0) * 0.5 * width
+            fys[v] = (1.0 - y / w) * 0.5 * height
+            zs[v] = 0.5 * (z / w) + 0.5
         inside[k] = all_in
         positive[k] = all_positive
 
@@ -322,7 +322,7 @@ def _setup_chunk(triangles, flat, clip_from_world, width, height, gx, gy, counts
     sub_tri = subs.tri
     for t_lo in range(chunk * SETUP_CHUNK, min((chunk + 1) * SETUP_CHUNK, n_tris), VERTEX_BLOCK):
         t_hi = min(t_lo + VERTEX_BLOCK, n_tris)
-        _vertices_block(flat, clip_from_world, gx, gy, width, height, t_lo, t_hi, verts, not count_only)
+        _vertices_block(flat, clip_from_world, gx, gy, width, height, t_lo, t_hi, verts)
         for t in range(t_lo, t_hi):
             k = t - t_lo
             if count_only and verts.inside[k]:
