@@ -121,8 +121,9 @@ def test_closed_mesh_is_covered_twice_or_not_at_all(subdivisions, eye):
 
 
 def test_blocks_of_clipped_and_unclipped_triangles_match_naive():
-    """Over a thousand triangles, a quarter crossing the near plane or behind the eye, so the
-    setup's vectorised blocks of VERTEX_BLOCK triangles mix both paths and end mid-block."""
+    """Three blocks of VERTEX_BLOCK triangles and part of a fourth (845 triangles at 256), a
+    quarter crossing the near plane or behind the eye, so the setup's vectorised blocks mix
+    both paths and the last ends mid-block."""
     rng = np.random.default_rng(7)
     n = 3 * VERTEX_BLOCK + 77
     centres = rng.uniform([-2.0, -1.5, -4.0], [2.0, 1.5, 1.5], size=(n, 1, 3))
