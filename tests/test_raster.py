@@ -135,7 +135,8 @@ def test_blocks_of_clipped_and_unclipped_triangles_match_naive():
 
 def test_vertices_at_the_clip_space_origin_are_not_divided_by_w():
     """A singular clip_from_world (zero w row) puts these vertices at the clip-space origin, the
-    only point inside every clipping plane with w = 0: they are dropped, not divided by 0."""
+    only point inside every clipping plane with w = 0: they are dropped (the setup's block
+    divides them by w like every vertex, but the result is never stored as a sub-triangle)."""
     proj = np.diag([1.0, 1.0, 1.0, 0.0])
     tris = np.zeros((VERTEX_BLOCK + 3, 3, 3))
     r = rasterize(tris, np.eye(4), proj, 8, 6)

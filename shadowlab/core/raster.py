@@ -113,9 +113,10 @@ def _linear_from_window(d, m22, m23, m32, m33):
 def _depth_span(maps, keep, row, id_row, col_lo, col_hi, tid, plane, depth_coeffs):
     """The depth test of triangle ``tid`` over columns [col_lo, col_hi] of ``row``: GL_LESS, ties
     to the lower id, the loser's depth kept as the second depth, written without branches (every
-    texel of the span is stored, unchanged where the test fails) so LLVM vectorises it. ``maps``: (depth, second_depth,
-    linear_depth, ids) as in _raster_band, ``keep``: (keep_second, keep_linear); ``plane``:
-    (z0, dzdx, dzdy, fx0, fpy) of the window-depth plane and the row's centre."""
+    texel of the span is stored, unchanged where the test fails) so LLVM vectorises it.
+    ``maps``: (depth, second_depth, linear_depth, ids) as in _raster_band, ``keep``:
+    (keep_second, keep_linear); ``plane``: (z0, dzdx, dzdy, fx0, fpy) of the window-depth plane
+    and the row's centre."""
     depth, second_depth, linear_depth, ids = maps
     keep_second, keep_linear = keep
     z0, dzdx, dzdy, fx0, fpy = plane
@@ -141,13 +142,13 @@ def _depth_span(maps, keep, row, id_row, col_lo, col_hi, tid, plane, depth_coeff
 
 
 @njit(cache=True, _nrt=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
-def _raster_band(band, band_rows, items, start, stop, subs, target, band_id, depth_coeffs):
+def _raster_band(band, items, start, stop, subs, target, band_id, depth_coeffs):
     """Rasterize the sub-triangles ``items[start:stop]`` into the rows of one band of ``target``
     (a RasterResult); ``depth_coeffs`` = (P22, P23, P32, P33) of the projection turn window
     depth into linear depth.
 
     ``target.second_depth`` and ``target.linear_depth`` may be empty (0, 0) arrays: those maps
-    are then not kept. ``band_id`` is this band's (band_rows, W) int32 scratch for the triangle
+    are then not kept. ``band_id`` is this band's (BAND_ROWS, W) int32 scratch for the triangle
     ids, used when ``target.triangle_id`` is empty (ids settle depth ties whether kept or not).
     For each row of a triangle the covered columns are found exactly from the three integer
     edge functions E(p) = (b - a) x (p - a), which are linear in the pixel centre's x.
@@ -159,8 +160,8 @@ def _raster_band(band, band_rows, items, start, stop, subs, target, band_id, dep
     keep_id = tri_id.shape[0] != 0
     ids = tri_id if keep_id else band_id
     sub_x, sub_y, sub_plane, sub_tri = subs
-    row_lo = band * band_rows
-    row_hi = min(row_lo + band_rows, height) - 1
+    row_lo = band * BAND_ROWS
+    row_hi = min(row_lo + BAND_ROWS, height) - 1
     id_row0 = 0 if keep_id else row_lo  # ids[row - id_row0] is this band's row
     # Each band clears its own rows: the first touch of the memory happens in parallel.
     for row in range(row_lo, row_hi + 1):
@@ -234,12 +235,12 @@ def _raster_band(band, band_rows, items, start, stop, subs, target, band_id, dep
 
 
 @njit(cache=True, nogil=True)
-def _raster_kernel(band_start, items, band_rows, subs, target, depth_coeffs, band_lo, band_hi):
+def _raster_kernel(band_start, items, subs, target, depth_coeffs, band_lo, band_hi):
     """Rasterize bands [band_lo, band_hi) (run over all bands by parallel.run_items): band b
     draws ``items[band_start[b]:band_start[b + 1]]``."""
-    band_id = np.empty((band_rows if target.triangle_id.shape[0] == 0 else 0, target.depth.shape[1]), dtype=np.int32)
+    band_id = np.empty((BAND_ROWS if target.triangle_id.shape[0] == 0 else 0, target.depth.shape[1]), dtype=np.int32)
     for band in range(band_lo, band_hi):
-        _raster_band(band, band_rows, items, band_start[band], band_start[band + 1], subs, target, band_id,
+        _raster_band(band, items, band_start[band], band_start[band + 1], subs, target, band_id,
                      depth_coeffs)
 
 
@@ -411,4 +412,4 @@ def rasterize_into(tris: np.ndarray, view: np.ndarray, proj: np.ndarray, target:
     band_start, items = bin_sub_triangles(subs, height)
     # Cleared by the kernel (1.0, 1.0, +inf, -1), band by band.
     depth_coeffs = np.array([proj[2, 2], proj[2, 3], proj[3, 2], proj[3, 3]])
-    run_items(_raster_kernel, band_start.shape[0] - 1, band_start, items, BAND_ROWS, subs, target, depth_coeffs)
+    run_items(_raster_kernel, band_start.shape[0] - 1, band_start, items, subs, target, depth_coeffs)
