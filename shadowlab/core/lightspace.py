@@ -70,6 +70,38 @@ def face_of_point(light, x, y, z):
 
 
 @njit(cache=True, inline="always")
+def face_matrices(light, face):
+    """``face``'s view_from_world (rows 0-2) and the clip_from_view matrix as flat tuples of 12
+    and 16 floats, row-major: read once before a loop over pixels, they stay in registers
+    (a matrix read from the record is re-read per pixel, as any store might change it)."""
+    m, p = light.view_from_world[face], light.clip_from_view
+    return ((m[0, 0], m[0, 1], m[0, 2], m[0, 3], m[1, 0], m[1, 1], m[1, 2], m[1, 3],
+             m[2, 0], m[2, 1], m[2, 2], m[2, 3]),
+            (p[0, 0], p[0, 1], p[0, 2], p[0, 3], p[1, 0], p[1, 1], p[1, 2], p[1, 3],
+             p[2, 0], p[2, 1], p[2, 2], p[2, 3], p[3, 0], p[3, 1], p[3, 2], p[3, 3]))
+
+
+@njit(cache=True, inline="always")
+def project_with(view, proj, resolution, x, y, z):
+    """:func:`project_in_face` with the face's matrices given as :func:`face_matrices` tuples,
+    for loops that read them once: the same operations in the same order (project_in_face
+    keeps its own body, as tuples of 28 values cost every kernel that inlines it ~0.1 s of
+    compile; tests/test_comparison.py holds the two equal)."""
+    vx = view[0] * x + view[1] * y + view[2] * z + view[3]
+    vy = view[4] * x + view[5] * y + view[6] * z + view[7]
+    vz = view[8] * x + view[9] * y + view[10] * z + view[11]
+    cx = proj[0] * vx + proj[1] * vy + proj[2] * vz + proj[3]
+    cy = proj[4] * vx + proj[5] * vy + proj[6] * vz + proj[7]
+    cz = proj[8] * vx + proj[9] * vy + proj[10] * vz + proj[11]
+    cw = proj[12] * vx + proj[13] * vy + proj[14] * vz + proj[15]
+    if cw <= 0.0:
+        return 0.0, 0.0, 0.0, -vz, False
+    u = (cx / cw + 1.0) * 0.5 * resolution
+    v = (1.0 - cy / cw) * 0.5 * resolution
+    return u, v, 0.5 * cz / cw + 0.5, -vz, True
+
+
+@njit(cache=True, inline="always")
 def project_in_face(light, face, x, y, z):
     """(u, v, window depth, linear depth, ok) of world point (x, y, z) in ``face``.
 

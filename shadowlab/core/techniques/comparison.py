@@ -14,13 +14,15 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ...vocab.constants import KERNEL_CODES
+from ...vocab.constants import KERNEL_CODES, LIGHT_TYPE_CODES, POINT
 from ...vocab.patterns import pixel_hash, poisson_disk, vogel_disk
 from ..lightspace import light_space, receiver_depth_at_tap, resolve_texel
 from ..depthformat import is_reversed
 from ..parallel import run_items
-from .receiver import (BiasSettings, bilinear_blend, bilinear_footprint, depth_test, plane_gradient, receiver_at,
-                       receiver_bias, surfaces)
+from ..prefetch import prefetch
+from .receiver import (BiasSettings, Surfaces, bilinear_blend, bilinear_footprint, depth_test, key_passes,
+                       one_face_receivers, plane_gradient, receiver_at, receiver_bias, receiver_row, surfaces)
+from .rows import row_function
 
 
 class ComparisonSettings(NamedTuple):
@@ -126,6 +128,40 @@ def _single_kernel(surf, light, depth_map, taps, settings, bias_settings, out, r
                 else 1.0
 
 
+# The one-face kernel's texel this many pixels on is prefetched while a pixel is compared:
+# a camera row crosses the map's rows, so most of its texel reads miss the cache.
+PREFETCH_AHEAD = 16
+
+
+@row_function
+def _one_face_comparisons(depth_texels, rec, reversed_z, row, out):
+    """Row ``row`` of ``out``: the comparison of each receiver in ``rec`` with its texel
+    (``depth_texels``: the one face's depths, raveled)."""
+    width = out.shape[1]
+    for col in range(width):
+        prefetch(depth_texels, max(rec.texel[min(col + PREFETCH_AHEAD, width - 1)], 0))
+        t = rec.texel[col]
+        out[row, col] = 1.0 if t < 0 or key_passes(rec.key[col], depth_texels[t], reversed_z) else 0.0
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _one_face_rows(flat, light, depth_texels, settings, bias_settings, out, row_lo, row_hi, rec):
+    """:func:`_one_face_kernel` over rows [row_lo, row_hi) with its scratch."""
+    for row in range(row_lo, row_hi):
+        one_face_receivers(flat, light, bias_settings, settings.reversed_z, row, rec)
+        _one_face_comparisons(depth_texels, rec, settings.reversed_z, row, out)
+
+
+@njit(cache=True, nogil=True)
+def _one_face_kernel(surf, light, depth_map, taps, settings, bias_settings, out, row_lo, row_hi):
+    """:func:`_single_kernel` for a light with one face (spot, directional) and no receiver
+    plane: a row's receivers are computed first, vectorised, then compared with their texels."""
+    flat = Surfaces(surf.position.reshape(surf.position.size), surf.geometric_normal.reshape(surf.geometric_normal.size),
+                    surf.mask.reshape(surf.mask.size))
+    _one_face_rows(flat, light, depth_map.reshape(depth_map.size), settings, bias_settings, out, row_lo, row_hi,
+                   receiver_row(out.shape[1]))
+
+
 @njit(cache=True, nogil=True, _nrt=False)
 def _box_rows(surf, light, depth_map, settings, bias_settings, out, row_lo, row_hi, column_terms):
     """:func:`_box_kernel` over rows [row_lo, row_hi) with its scratch."""
@@ -199,6 +235,8 @@ def comparison_visibility(gb, sm, kernel="single", size=1, taps=None, rotate=Fal
     settings = ComparisonSettings(KERNEL_CODES[kernel], int(size), bool(rotate), int(seed), bool(receiver_plane),
                                   is_reversed(sm.depth_format))
     kernel = _KERNELS.get(settings.kernel, _disk_kernel)
+    if kernel is _single_kernel and LIGHT_TYPE_CODES[sm.light_type] != POINT and not settings.use_plane:
+        kernel = _one_face_kernel
     run_items(kernel, out.shape[0], surfaces(gb), light_space(sm), sm.depth, taps, settings, bias, out)
     return out
 

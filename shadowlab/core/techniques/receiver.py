@@ -15,7 +15,8 @@ import numpy as np
 from numba import njit
 
 from ...vocab.constants import DIRECTIONAL, POINT
-from ..lightspace import face_of_point, in_depth_range, project_in_face, transform_point
+from ..lightspace import face_matrices, face_of_point, in_depth_range, project_in_face, project_with, transform_point
+from .rows import cold_function, row_function
 
 # A receiver plane whose normal is this close to perpendicular to the light rays (cosine) is
 # edge-on: its depth gradient is unbounded and the receiver-plane bias is not applied.
@@ -93,13 +94,24 @@ def slope_bias(cos_theta, bias):
 
 
 @njit(cache=True, inline="always")
+def comparison_key(d, bias, reversed_z):
+    """The receiver's side of :func:`depth_test`: d - bias (forward depth) or (1 - d) + bias
+    (reversed-Z), window depth."""
+    return (1.0 - d) + bias if reversed_z else d - bias
+
+
+@njit(cache=True, inline="always")
+def key_passes(key, stored, reversed_z):
+    """:func:`depth_test` given the receiver's :func:`comparison_key`."""
+    return key >= stored if reversed_z else key <= stored
+
+
+@njit(cache=True, inline="always")
 def depth_test(d, bias, stored, reversed_z):
     """The shadow test of receiver window depth ``d`` against a map texel: GL_LESS on forward
     depth (lit iff d - bias <= stored), GL_GREATER on reversed-Z depth (lit iff
     (1 - d) + bias >= stored; the receiver's 1 - d is exact enough in float64)."""
-    if reversed_z:
-        return (1.0 - d) + bias >= stored
-    return d - bias <= stored
+    return key_passes(comparison_key(d, bias, reversed_z), stored, reversed_z)
 
 
 @njit(cache=True, inline="always")
@@ -109,14 +121,26 @@ def receiver_bias(light, r, bias):
     return slope_bias(r.n[0] * lx + r.n[1] * ly + r.n[2] * lz, bias)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def offset_texel(directional, texel_factor, linear):
+    """World width of a map texel at a point of linear depth ``linear``."""
+    return texel_factor if directional else texel_factor * max(linear, 0.0)
+
+
+@njit(cache=True, inline="always")
+def offset_point(x, y, z, nx, ny, nz, normal_offset, texel):
+    """World point (x, y, z) moved ``normal_offset`` texels of width ``texel`` along (nx, ny, nz)."""
+    return x + nx * normal_offset * texel, y + ny * normal_offset * texel, z + nz * normal_offset * texel
+
+
+@cold_function
 def lookup_point(light, normal_offset, x, y, z, nx, ny, nz):
     """The (normal-offset) lookup point of a receiver: world (qx, qy, qz) and its face."""
     if normal_offset > 0.0:
         face = face_of_point(light, x, y, z)
         u, v, d, lin, ok = project_in_face(light, face, x, y, z)
-        texel = light.texel_factor if light.ltype == DIRECTIONAL else light.texel_factor * max(lin, 0.0)
-        x, y, z = x + nx * normal_offset * texel, y + ny * normal_offset * texel, z + nz * normal_offset * texel
+        texel = offset_texel(light.ltype == DIRECTIONAL, light.texel_factor, lin)
+        x, y, z = offset_point(x, y, z, nx, ny, nz, normal_offset, texel)
     return x, y, z, face_of_point(light, x, y, z)
 
 
@@ -134,6 +158,69 @@ def receiver_at(surf, light, row, col, normal_offset):
     res = light.resolution
     inside = ok and in_depth_range(d) and (light.ltype == POINT or (0.0 <= u < res and 0.0 <= v < res))
     return Receiver(inside, (x, y, z), (nx, ny, nz), (qx, qy, qz), face, u, v, d, lin)
+
+
+class ReceiverRow(NamedTuple):
+    """The receivers of one camera row for a light with one face (spot, directional), as
+    (W,) scratch arrays: key, float64, the receiver's :func:`comparison_key` (window depth);
+    texel, int32, the flat index (row * resolution + column) of the map texel of its lookup
+    point, -1 where the receiver is not inside the light's frustum (lit); int32 holds it, as a
+    map side is at most MAX_SIDE = 2**14."""
+
+    key: np.ndarray
+    texel: np.ndarray
+
+
+@njit(cache=True)
+def receiver_row(width):
+    """An empty :class:`ReceiverRow` for rows of ``width`` pixels."""
+    return ReceiverRow(np.empty(width), np.empty(width, np.int32))
+
+
+@row_function
+def one_face_receivers(flat, light, bias_settings, reversed_z, row, rec):
+    """Fill ``rec`` with the receivers of camera row ``row`` of a one-face light; ``flat``: a
+    :class:`Surfaces` of the G-buffer's channels raveled (1-D, C order).
+
+    The values of :func:`receiver_at`, :func:`receiver_bias` and :func:`comparison_key` at
+    each pixel, by the same float64 operations in the same order; but with the light's
+    matrices read once and no branch on a pixel's values (a light's choices are selects),
+    so LLVM computes four pixels per AVX2 instruction.
+    """
+    view, proj = face_matrices(light, np.int64(0))
+    resolution, texel_factor = light.resolution, light.texel_factor
+    directional = light.ltype == DIRECTIONAL
+    m, at = light.world_from_view, light.position
+    # light_direction's two cases: the direction itself, or the position to normalise from.
+    towards = (m[0, 0, 2], m[0, 1, 2], m[0, 2, 2]) if directional else (at[0], at[1], at[2])
+    normal_offset = bias_settings.normal_offset
+    offsetting = normal_offset > 0.0
+    width = rec.key.shape[0]
+    position, normal, mask = flat.position, flat.geometric_normal, flat.mask
+    first = np.uint64(row) * np.uint64(width)
+    for col in range(width):
+        pixel = first + np.uint64(col)
+        b = pixel * np.uint64(3)
+        x, y, z = np.float64(position[b]), np.float64(position[b + np.uint64(1)]), \
+            np.float64(position[b + np.uint64(2)])
+        nx, ny, nz = np.float64(normal[b]), np.float64(normal[b + np.uint64(1)]), \
+            np.float64(normal[b + np.uint64(2)])
+        lin = project_with(view, proj, resolution, x, y, z)[3]
+        ox, oy, oz = offset_point(x, y, z, nx, ny, nz, normal_offset, offset_texel(directional, texel_factor, lin))
+        qx, qy, qz = (ox, oy, oz) if offsetting else (x, y, z)
+        u, v, d, lin, ok = project_with(view, proj, resolution, qx, qy, qz)
+        # in_depth_range and the map's bounds, with & for and: no branch.
+        inside = mask[pixel] & ok & (0.0 <= d) & (d <= 1.0) & (0.0 <= u) & (u < resolution) & (0.0 <= v) \
+            & (v < resolution)
+        dx, dy, dz = towards[0] - x, towards[1] - y, towards[2] - z
+        n = math.sqrt(dx * dx + dy * dy + dz * dz)
+        # light_direction, as selects.
+        lx = towards[0] if directional else (dx / n if n != 0.0 else 0.0)
+        ly = towards[1] if directional else (dy / n if n != 0.0 else 0.0)
+        lz = towards[2] if directional else (dz / n if n != 0.0 else 1.0)
+        bias = slope_bias(nx * lx + ny * ly + nz * lz, bias_settings)
+        rec.key[col] = comparison_key(d, bias, reversed_z)
+        rec.texel[col] = np.int32(v) * np.int32(resolution) + np.int32(u) if inside else np.int32(-1)
 
 
 @njit(cache=True, inline="always")
