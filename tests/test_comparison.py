@@ -12,7 +12,7 @@ import shadowlab as sl
 from shadowlab.core.parallel import run_items
 from shadowlab.core.techniques import comparison
 from shadowlab.core.techniques.receiver import BiasSettings, surfaces
-from shadowlab.core.lightspace import light_space
+from shadowlab.core.lightspace import light_space, texel_ray
 from naive import naive_hard_visibility
 from scenes import synthetic_gbuffer
 
@@ -31,7 +31,22 @@ DIRECTIONAL = {
 }
 
 
-def receivers(light_position, rng, rows=7, cols=61):
+def edge_points(sm, rng, n):
+    """World points whose map position lies within two texels of the map's border (a box
+    filter around them is partly off the map), at depths inside the light's range."""
+    light = light_space(sm)
+    res = sm.resolution
+    points = []
+    for _ in range(n):
+        near_edge = rng.choice([0.3, 1.4, res - 0.4, res - 1.7])
+        u, v = (near_edge, rng.uniform(0, res)) if rng.random() < 0.5 else (rng.uniform(0, res), near_edge)
+        ox, oy, oz, dx, dy, dz = texel_ray(light, 0, u, v)
+        t = rng.uniform(1.1 * sm.near, 0.9 * sm.far)  # the linear depth: the ray direction has view z -1
+        points.append([ox + t * dx, oy + t * dy, oz + t * dz])
+    return np.array(points)
+
+
+def receivers(light_position, rng, rows=7, cols=61, sm=None):
     """A (rows, cols) G-buffer: points on and above the floor and the box, with random unit
     normals, plus points at the light itself, behind it, beyond the far plane and off the
     map's sides, a few off the coverage mask, and a few with zero normals."""
@@ -43,6 +58,8 @@ def receivers(light_position, rng, rows=7, cols=61):
     points[k:2 * k] = np.asarray(light_position) + [0.0, 5.0, 0.0]  # behind a spot light (w <= 0)
     points[2 * k:3 * k, 1] = -60.0  # beyond the far plane
     points[3 * k:4 * k, 0] = 40.0  # off the map's side
+    if sm is not None:
+        points[5 * k:7 * k] = edge_points(sm, rng, 2 * k)  # filters partly off the map
     normals = rng.normal(size=(n, 3))
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     normals[4 * k:4 * k + 5] = 0.0
@@ -55,15 +72,16 @@ def receivers(light_position, rng, rows=7, cols=61):
     return gb
 
 
-def per_pixel(gb, sm, **bias):
-    """The visibility of the per-pixel kernel (``_single_kernel``, the point lights' path)."""
+def per_pixel(gb, sm, kernel=comparison._single_kernel, size=1, receiver_plane=False, **bias):
+    """The visibility of a per-pixel kernel (the point lights' path): ``_single_kernel``, or
+    ``_box_kernel`` of side ``size``."""
     out = np.empty(gb.mask.shape, np.float32)
     b = BiasSettings(float(bias.get("constant_bias", 0.0)), float(bias.get("slope_bias", 0.0)),
                      bias.get("slope_mode") == "tan", float(bias.get("max_bias", 0.01)),
                      float(bias.get("normal_offset", 0.0)))
-    settings = comparison.ComparisonSettings(0, 1, False, 0, False, sm.depth_format.endswith("reversed"))
-    run_items(comparison._single_kernel, out.shape[0], surfaces(gb), light_space(sm), sm.depth, np.zeros((1, 2)),
-              settings, b, out)
+    code = 0 if kernel is comparison._single_kernel else 1
+    settings = comparison.ComparisonSettings(code, size, False, 0, receiver_plane, sm.depth_format.endswith("reversed"))
+    run_items(kernel, out.shape[0], surfaces(gb), light_space(sm), sm.depth, np.zeros((1, 2)), settings, b, out)
     return out
 
 
@@ -99,3 +117,22 @@ def test_one_face_kernel_matches_the_naive_reference(doc):
         np.testing.assert_array_equal(sl.visibility(gb, sm, "bias", constant_bias=0.003, slope_bias=0.0),
                                       naive_hard_visibility(gb, sm, bias=0.003))
     assert 0.05 < np.mean(hard == 0.0) and 0.05 < np.mean(hard == 1.0)
+
+
+@pytest.mark.parametrize("doc", [SPOT, DIRECTIONAL], ids=["spot", "directional"])
+@pytest.mark.parametrize("depth_format", ["float32", "float32_reversed"])
+def test_one_face_box_kernel_equals_the_per_pixel_kernel(doc, depth_format):
+    """PCF boxes of 3, 5 and 7 texels, with and without the receiver plane, including boxes
+    partly off the map's border."""
+    doc = {**doc, "light": {**doc["light"], "depth_format": depth_format}}
+    sm = sl.render_shadow_map(sl.scene_from_dict(doc))
+    gb = receivers(doc["light"]["position"], np.random.default_rng(5), sm=sm)
+    partial = 0
+    for size, plane in ((3, True), (5, False), (5, True), (7, True)):
+        for bias in BIASES[1:]:
+            ours = sl.visibility(gb, sm, "pcf", size=size, receiver_plane=plane, **bias)
+            theirs = per_pixel(gb, sm, comparison._box_kernel, size, plane, **bias)
+            np.testing.assert_array_equal(ours, theirs, err_msg=f"size {size} plane {plane} {bias}")
+            partial += np.count_nonzero((ours > 0.0) & (ours < 1.0))
+    assert comparison._one_face_box_kernel.signatures  # the public path took the one-face kernel
+    assert partial > 0  # penumbrae: fractional filters were compared

@@ -5,6 +5,11 @@ reversed-Z map, ``(1 - receiver_depth) + bias >= stored_depth``, GL_GREATER, see
 ``hard`` is one comparison without bias; ``bias`` adds constant, slope-scaled and
 normal-offset bias; ``pcf`` averages comparisons over a box, disk or 2 x 2 bilinear kernel,
 optionally against the receiver's tangent plane (receiver-plane depth bias).
+
+Under a light with one face (spot, directional), the single comparison and the box are
+computed by rows: a row's receivers (and tangent planes) first, in one loop LLVM vectorises
+(:func:`receiver.one_face_receivers`), then each pixel's taps. The same operations in the
+same order as the per-pixel kernels, which point lights and the disk and bilinear patterns use.
 """
 from __future__ import annotations
 
@@ -21,7 +26,8 @@ from ..depthformat import is_reversed
 from ..parallel import run_items
 from ..prefetch import prefetch
 from .receiver import (BiasSettings, Surfaces, bilinear_blend, bilinear_footprint, depth_test, key_passes,
-                       one_face_receivers, plane_gradient, receiver_at, receiver_bias, receiver_row, surfaces)
+                       one_face_plane_receivers, one_face_receivers, plane_gradient, plane_receiver_row, receiver_at,
+                       receiver_bias, receiver_row, surfaces)
 from .rows import row_function
 
 
@@ -162,6 +168,65 @@ def _one_face_kernel(surf, light, depth_map, taps, settings, bias_settings, out,
                    receiver_row(out.shape[1]))
 
 
+@row_function
+def _one_face_boxes(depth_texels, rec, settings, bias_settings, resolution, row, out, column_terms):
+    """Row ``row`` of ``out``: :func:`_box` of each receiver in ``rec`` (a PlaneReceiverRow)
+    under a one-face light, by the same operations in the same order (``depth_texels``: the
+    face's depths, raveled; ``column_terms``: scratch of ``settings.size`` floats)."""
+    use_plane, rz = settings.use_plane, settings.reversed_z
+    half = (settings.size - 1) // 2
+    side = 2 * half + 1
+    for col in range(out.shape[1]):
+        t = rec.texel[col]
+        if t < 0:
+            out[row, col] = 1.0
+            continue
+        u, v, depth, bias, ddu, ddv = rec.u[col], rec.v[col], rec.depth[col], rec.bias[col], rec.ddu[col], \
+            rec.ddv[col]
+        cu = math.floor(u) + 0.5
+        cv = math.floor(v) + 0.5
+        iu, iv = int(cu), int(cv)
+        acc = 0.0
+        for i in range(side):
+            column_terms[i] = depth + (cu + (i - half) - u) * ddu if use_plane else depth
+        if half <= iu < resolution - half and half <= iv < resolution - half:
+            for j in range(-half, half + 1):
+                dv_term = (cv + j - v) * ddv if use_plane else 0.0
+                first = (iv + j) * resolution + iu - half
+                for i in range(side):
+                    dt = min(column_terms[i] + dv_term, 1.0) if use_plane else depth
+                    acc += 1.0 if depth_test(dt, bias, depth_texels[first + i], rz) else 0.0
+        else:
+            for j in range(-half, half + 1):
+                dv_term = (cv + j - v) * ddv if use_plane else 0.0
+                for i in range(side):
+                    tu, tv = iu - half + i, iv + j
+                    if 0 <= tu < resolution and 0 <= tv < resolution:
+                        dt = min(column_terms[i] + dv_term, 1.0) if use_plane else depth
+                        acc += 1.0 if depth_test(dt, bias, depth_texels[tv * resolution + tu], rz) else 0.0
+                    else:
+                        acc += 1.0  # off a one-face map: lit (_compare_off_face)
+        out[row, col] = acc / (side * side)
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _one_face_box_rows(flat, light, depth_texels, settings, bias_settings, out, row_lo, row_hi, rec, column_terms):
+    """:func:`_one_face_box_kernel` over rows [row_lo, row_hi) with its scratch."""
+    for row in range(row_lo, row_hi):
+        one_face_plane_receivers(flat, light, bias_settings, settings.use_plane, row, rec)
+        _one_face_boxes(depth_texels, rec, settings, bias_settings, light.resolution, row, out, column_terms)
+
+
+@njit(cache=True, nogil=True)
+def _one_face_box_kernel(surf, light, depth_map, taps, settings, bias_settings, out, row_lo, row_hi):
+    """:func:`_box_kernel` for a light with one face (spot, directional): a row's receivers and
+    planes are computed first, vectorised, then filtered."""
+    flat = Surfaces(surf.position.reshape(surf.position.size), surf.geometric_normal.reshape(surf.geometric_normal.size),
+                    surf.mask.reshape(surf.mask.size))
+    _one_face_box_rows(flat, light, depth_map.reshape(depth_map.size), settings, bias_settings, out, row_lo, row_hi,
+                       plane_receiver_row(out.shape[1]), np.empty(max(settings.size, 1)))
+
+
 @njit(cache=True, nogil=True, _nrt=False)
 def _box_rows(surf, light, depth_map, settings, bias_settings, out, row_lo, row_hi, column_terms):
     """:func:`_box_kernel` over rows [row_lo, row_hi) with its scratch."""
@@ -235,8 +300,11 @@ def comparison_visibility(gb, sm, kernel="single", size=1, taps=None, rotate=Fal
     settings = ComparisonSettings(KERNEL_CODES[kernel], int(size), bool(rotate), int(seed), bool(receiver_plane),
                                   is_reversed(sm.depth_format))
     kernel = _KERNELS.get(settings.kernel, _disk_kernel)
-    if kernel is _single_kernel and LIGHT_TYPE_CODES[sm.light_type] != POINT and not settings.use_plane:
+    one_face = LIGHT_TYPE_CODES[sm.light_type] != POINT
+    if kernel is _single_kernel and one_face and not settings.use_plane:
         kernel = _one_face_kernel
+    elif kernel is _box_kernel and one_face:
+        kernel = _one_face_box_kernel
     run_items(kernel, out.shape[0], surfaces(gb), light_space(sm), sm.depth, taps, settings, bias, out)
     return out
 

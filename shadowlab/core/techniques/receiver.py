@@ -177,50 +177,132 @@ def receiver_row(width):
     return ReceiverRow(np.empty(width), np.empty(width, np.int32))
 
 
+@njit(cache=True, inline="always")
+def one_face_light(light, bias_settings):
+    """What a row of :func:`one_face_receiver` reads of a one-face light, read once: its
+    :func:`face_matrices`, resolution, texel_factor, whether it is directional, the direction
+    to it (directional) or its position, and the normal offset."""
+    view, proj = face_matrices(light, np.int64(0))
+    directional = light.ltype == DIRECTIONAL
+    m, at = light.world_from_view, light.position
+    # light_direction's two cases: the direction itself, or the position to normalise from.
+    towards = (m[0, 0, 2], m[0, 1, 2], m[0, 2, 2]) if directional else (at[0], at[1], at[2])
+    return view, proj, light.resolution, light.texel_factor, directional, towards, bias_settings.normal_offset
+
+
+@njit(cache=True, inline="always")
+def one_face_receiver(flat, lit, bias_settings, pixel):
+    """The receiver at flat pixel ``pixel`` (uint64) of a one-face light ``lit``
+    (:func:`one_face_light`): (inside, u, v, depth, bias, q, n), the values of
+    :func:`receiver_at` and :func:`receiver_bias` by the same float64 operations in the same
+    order, written without branches on the pixel's values (a light's choices are selects)."""
+    view, proj, resolution, texel_factor, directional, towards, normal_offset = lit
+    position, normal = flat.position, flat.geometric_normal
+    b = pixel * np.uint64(3)
+    x, y, z = np.float64(position[b]), np.float64(position[b + np.uint64(1)]), np.float64(position[b + np.uint64(2)])
+    nx, ny, nz = np.float64(normal[b]), np.float64(normal[b + np.uint64(1)]), np.float64(normal[b + np.uint64(2)])
+    lin = project_with(view, proj, resolution, x, y, z)[3]
+    ox, oy, oz = offset_point(x, y, z, nx, ny, nz, normal_offset, offset_texel(directional, texel_factor, lin))
+    qx, qy, qz = (ox, oy, oz) if normal_offset > 0.0 else (x, y, z)
+    u, v, d, lin, ok = project_with(view, proj, resolution, qx, qy, qz)
+    # in_depth_range and the map's bounds, with & for and: no branch.
+    inside = flat.mask[pixel] & ok & (0.0 <= d) & (d <= 1.0) & (0.0 <= u) & (u < resolution) & (0.0 <= v) \
+        & (v < resolution)
+    dx, dy, dz = towards[0] - x, towards[1] - y, towards[2] - z
+    n = math.sqrt(dx * dx + dy * dy + dz * dz)
+    # light_direction, as selects.
+    lx = towards[0] if directional else (dx / n if n != 0.0 else 0.0)
+    ly = towards[1] if directional else (dy / n if n != 0.0 else 0.0)
+    lz = towards[2] if directional else (dz / n if n != 0.0 else 1.0)
+    bias = slope_bias(nx * lx + ny * ly + nz * lz, bias_settings)
+    return inside, u, v, d, bias, (qx, qy, qz), (nx, ny, nz)
+
+
 @row_function
 def one_face_receivers(flat, light, bias_settings, reversed_z, row, rec):
     """Fill ``rec`` with the receivers of camera row ``row`` of a one-face light; ``flat``: a
     :class:`Surfaces` of the G-buffer's channels raveled (1-D, C order).
 
-    The values of :func:`receiver_at`, :func:`receiver_bias` and :func:`comparison_key` at
-    each pixel, by the same float64 operations in the same order; but with the light's
-    matrices read once and no branch on a pixel's values (a light's choices are selects),
-    so LLVM computes four pixels per AVX2 instruction.
+    :func:`one_face_receiver` at each pixel, with the light read once, so LLVM computes four
+    pixels per AVX2 instruction; ``rec.key`` is its :func:`comparison_key`.
     """
-    view, proj = face_matrices(light, np.int64(0))
-    resolution, texel_factor = light.resolution, light.texel_factor
-    directional = light.ltype == DIRECTIONAL
-    m, at = light.world_from_view, light.position
-    # light_direction's two cases: the direction itself, or the position to normalise from.
-    towards = (m[0, 0, 2], m[0, 1, 2], m[0, 2, 2]) if directional else (at[0], at[1], at[2])
-    normal_offset = bias_settings.normal_offset
-    offsetting = normal_offset > 0.0
+    lit = one_face_light(light, bias_settings)
+    resolution = lit[2]
     width = rec.key.shape[0]
-    position, normal, mask = flat.position, flat.geometric_normal, flat.mask
     first = np.uint64(row) * np.uint64(width)
     for col in range(width):
-        pixel = first + np.uint64(col)
-        b = pixel * np.uint64(3)
-        x, y, z = np.float64(position[b]), np.float64(position[b + np.uint64(1)]), \
-            np.float64(position[b + np.uint64(2)])
-        nx, ny, nz = np.float64(normal[b]), np.float64(normal[b + np.uint64(1)]), \
-            np.float64(normal[b + np.uint64(2)])
-        lin = project_with(view, proj, resolution, x, y, z)[3]
-        ox, oy, oz = offset_point(x, y, z, nx, ny, nz, normal_offset, offset_texel(directional, texel_factor, lin))
-        qx, qy, qz = (ox, oy, oz) if offsetting else (x, y, z)
-        u, v, d, lin, ok = project_with(view, proj, resolution, qx, qy, qz)
-        # in_depth_range and the map's bounds, with & for and: no branch.
-        inside = mask[pixel] & ok & (0.0 <= d) & (d <= 1.0) & (0.0 <= u) & (u < resolution) & (0.0 <= v) \
-            & (v < resolution)
-        dx, dy, dz = towards[0] - x, towards[1] - y, towards[2] - z
-        n = math.sqrt(dx * dx + dy * dy + dz * dz)
-        # light_direction, as selects.
-        lx = towards[0] if directional else (dx / n if n != 0.0 else 0.0)
-        ly = towards[1] if directional else (dy / n if n != 0.0 else 0.0)
-        lz = towards[2] if directional else (dz / n if n != 0.0 else 1.0)
-        bias = slope_bias(nx * lx + ny * ly + nz * lz, bias_settings)
+        inside, u, v, d, bias, q, n = one_face_receiver(flat, lit, bias_settings, first + np.uint64(col))
         rec.key[col] = comparison_key(d, bias, reversed_z)
         rec.texel[col] = np.int32(v) * np.int32(resolution) + np.int32(u) if inside else np.int32(-1)
+
+
+class PlaneReceiverRow(NamedTuple):
+    """The receivers of one camera row with their tangent planes (one-face light), (W,) each:
+    texel as in :class:`ReceiverRow`; u, v, depth, bias as in :class:`Receiver` and
+    :func:`receiver_bias`; ddu, ddv the plane's window-depth gradient per texel
+    (:func:`plane_gradient`; 0 without the receiver plane)."""
+
+    texel: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    depth: np.ndarray
+    bias: np.ndarray
+    ddu: np.ndarray
+    ddv: np.ndarray
+
+
+@njit(cache=True)
+def plane_receiver_row(width):
+    """An empty :class:`PlaneReceiverRow` for rows of ``width`` pixels."""
+    return PlaneReceiverRow(np.empty(width, np.int32), np.empty(width), np.empty(width), np.empty(width),
+                            np.empty(width), np.empty(width), np.empty(width))
+
+
+@njit(cache=True, inline="always")
+def plane_gradient_with(view, proj, resolution, directional, n, q):
+    """:func:`plane_gradient` of window depth (``linear`` False) with the face's matrices as
+    :func:`face_matrices` tuples, for loops that read them once: the same operations in the
+    same order, the edge-on cases as selects (tests/test_comparison.py holds them equal)."""
+    nx, ny, nz = n
+    vnx = view[0] * nx + view[1] * ny + view[2] * nz
+    vny = view[4] * nx + view[5] * ny + view[6] * nz
+    vnz = view[8] * nx + view[9] * ny + view[10] * nz
+    to_u = 2.0 / (resolution * proj[0])
+    to_v = -2.0 / (resolution * proj[5])
+    # Directional: z_view = (c - n_x x - n_y y) / n_z along rays parallel to the view axis.
+    dz_du, dz_dv = -vnx / vnz * to_u, -vny / vnz * to_v
+    ortho_u, ortho_v = 0.5 * proj[10] * dz_du, 0.5 * proj[10] * dz_dv
+    ortho_edge_on = abs(vnz) < EDGE_ON
+    # Perspective: the ray t (x / P00, y / P11, -1) meets the plane at 1/t = n . (...) / c.
+    vqx = view[0] * q[0] + view[1] * q[1] + view[2] * q[2] + view[3]
+    vqy = view[4] * q[0] + view[5] * q[1] + view[6] * q[2] + view[7]
+    vqz = view[8] * q[0] + view[9] * q[1] + view[10] * q[2] + view[11]
+    c = vnx * vqx + vny * vqy + vnz * vqz
+    dinv_du, dinv_dv = vnx / c * to_u, vny / c * to_v
+    persp_u, persp_v = 0.5 * proj[11] * dinv_du, 0.5 * proj[11] * dinv_dv
+    persp_edge_on = abs(c) < EDGE_ON * (abs(vqx) + abs(vqy) + abs(vqz))
+    edge_on = ortho_edge_on if directional else persp_edge_on
+    ddu = ortho_u if directional else persp_u
+    ddv = ortho_v if directional else persp_v
+    return (0.0 if edge_on else ddu), (0.0 if edge_on else ddv)
+
+
+@row_function
+def one_face_plane_receivers(flat, light, bias_settings, use_plane, row, rec):
+    """Fill ``rec`` (a :class:`PlaneReceiverRow`) with the receivers of camera row ``row`` of a
+    one-face light and, with ``use_plane``, their tangent planes' gradients, four pixels per
+    AVX2 instruction as :func:`one_face_receivers`."""
+    lit = one_face_light(light, bias_settings)
+    view, proj, resolution, directional = lit[0], lit[1], lit[2], lit[4]
+    width = rec.depth.shape[0]
+    first = np.uint64(row) * np.uint64(width)
+    for col in range(width):
+        inside, u, v, d, bias, q, n = one_face_receiver(flat, lit, bias_settings, first + np.uint64(col))
+        ddu, ddv = plane_gradient_with(view, proj, resolution, directional, n, q)
+        rec.texel[col] = np.int32(v) * np.int32(resolution) + np.int32(u) if inside else np.int32(-1)
+        rec.u[col], rec.v[col], rec.depth[col], rec.bias[col] = u, v, d, bias
+        rec.ddu[col] = ddu if use_plane else 0.0
+        rec.ddv[col] = ddv if use_plane else 0.0
 
 
 @njit(cache=True, inline="always")
