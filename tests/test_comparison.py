@@ -12,6 +12,7 @@ import shadowlab as sl
 from shadowlab.core.parallel import run_items
 from shadowlab.core.techniques import comparison
 from shadowlab.core.techniques.receiver import BiasSettings, surfaces
+from shadowlab.core.depthformat import is_reversed
 from shadowlab.core.lightspace import light_space, texel_ray
 from naive import naive_hard_visibility
 from scenes import synthetic_gbuffer
@@ -80,7 +81,7 @@ def per_pixel(gb, sm, kernel=comparison._single_kernel, size=1, receiver_plane=F
                      bias.get("slope_mode") == "tan", float(bias.get("max_bias", 0.01)),
                      float(bias.get("normal_offset", 0.0)))
     code = 0 if kernel is comparison._single_kernel else 1
-    settings = comparison.ComparisonSettings(code, size, False, 0, receiver_plane, sm.depth_format.endswith("reversed"))
+    settings = comparison.ComparisonSettings(code, size, False, 0, receiver_plane, is_reversed(sm.depth_format))
     run_items(kernel, out.shape[0], surfaces(gb), light_space(sm), sm.depth, np.zeros((1, 2)), settings, b, out)
     return out
 

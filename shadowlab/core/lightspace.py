@@ -84,9 +84,10 @@ def face_matrices(light, face):
 @njit(cache=True, inline="always")
 def project_with(view, proj, resolution, x, y, z):
     """:func:`project_in_face` with the face's matrices given as :func:`face_matrices` tuples,
-    for loops that read them once: the same operations in the same order (project_in_face
-    keeps its own body, as tuples of 28 values cost every kernel that inlines it ~0.1 s of
-    compile; tests/test_comparison.py holds the two equal)."""
+    for loops that read them once: the same operations in the same order. project_in_face
+    keeps its own body: built on these tuples (with light_direction likewise), it made the
+    first vsm ~1 s slower to compile, as every kernel inlining it re-types the 28 values
+    (tests/test_comparison.py holds the two equal)."""
     vx = view[0] * x + view[1] * y + view[2] * z + view[3]
     vy = view[4] * x + view[5] * y + view[6] * z + view[7]
     vz = view[8] * x + view[9] * y + view[10] * z + view[11]

@@ -169,7 +169,7 @@ def _one_face_kernel(surf, light, depth_map, taps, settings, bias_settings, out,
 
 
 @row_function
-def _one_face_boxes(depth_texels, rec, settings, bias_settings, resolution, row, out, column_terms):
+def _one_face_boxes(depth_texels, rec, settings, resolution, row, out, column_terms):
     """Row ``row`` of ``out``: :func:`_box` of each receiver in ``rec`` (a PlaneReceiverRow)
     under a one-face light, by the same operations in the same order (``depth_texels``: the
     face's depths, raveled; ``column_terms``: scratch of ``settings.size`` floats)."""
@@ -214,7 +214,7 @@ def _one_face_box_rows(flat, light, depth_texels, settings, bias_settings, out, 
     """:func:`_one_face_box_kernel` over rows [row_lo, row_hi) with its scratch."""
     for row in range(row_lo, row_hi):
         one_face_plane_receivers(flat, light, bias_settings, settings.use_plane, row, rec)
-        _one_face_boxes(depth_texels, rec, settings, bias_settings, light.resolution, row, out, column_terms)
+        _one_face_boxes(depth_texels, rec, settings, light.resolution, row, out, column_terms)
 
 
 @njit(cache=True, nogil=True)
