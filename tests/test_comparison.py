@@ -1,9 +1,10 @@
-"""shadowlab.core.techniques.comparison: the one-face kernel (a row's receivers vectorised,
-then compared) against the per-pixel kernel and the naive reference, on receivers chosen to
+"""shadowlab.core.techniques.comparison and .second_depth: the one-face kernels (a row's receivers
+vectorised, then compared) against the per-pixel kernels and the naive reference, on receivers chosen to
 reach every branch the vectorised row turns into a select."""
 from __future__ import annotations
 
 import dataclasses
+from importlib import import_module
 
 import numpy as np
 import pytest
@@ -16,6 +17,9 @@ from shadowlab.core.depthformat import is_reversed
 from shadowlab.core.lightspace import light_space, texel_ray
 from naive import naive_hard_visibility
 from scenes import synthetic_gbuffer
+
+# The module, not the function of the same name that the package exports.
+second_depth_module = import_module("shadowlab.core.techniques.second_depth")
 
 SPOT = {
     "camera": {"eye": [6.0, 9.0, 8.0], "target": [0, 0.5, 0], "width": 8, "height": 8},
@@ -137,3 +141,21 @@ def test_one_face_box_kernel_equals_the_per_pixel_kernel(doc, depth_format):
             partial += np.count_nonzero((ours > 0.0) & (ours < 1.0))
     assert comparison._one_face_box_kernel.signatures  # the public path took the one-face kernel
     assert partial > 0  # penumbrae: fractional filters were compared
+
+
+@pytest.mark.parametrize("doc", [SPOT, DIRECTIONAL], ids=["spot", "directional"])
+@pytest.mark.parametrize("depth_format", ["float32", "float32_reversed"])
+def test_one_face_second_depth_equals_the_per_pixel_kernel(doc, depth_format):
+    """Woo's midpoint and Wang & Molnar's second depth, with and without a constant bias."""
+    doc = {**doc, "light": {**doc["light"], "depth_format": depth_format}}
+    sm = sl.render_shadow_map(sl.scene_from_dict(doc))
+    gb = receivers(doc["light"]["position"], np.random.default_rng(3))
+    for variant in ("midpoint", "second"):
+        for constant in (0.0, 0.002):
+            ours = sl.visibility(gb, sm, "second_depth", variant=variant, constant_bias=constant)
+            theirs = np.empty(gb.mask.shape, np.float32)
+            run_items(second_depth_module._second_depth_kernel, theirs.shape[0], surfaces(gb), light_space(sm), sm.depth,
+                      sm.second_depth, variant == "midpoint", constant, is_reversed(sm.depth_format), theirs)
+            np.testing.assert_array_equal(ours, theirs, err_msg=f"{variant} {constant}")
+            assert 0 < np.count_nonzero(ours == 0.0) < np.count_nonzero(gb.mask)
+    assert second_depth_module._one_face_second_depth_kernel.signatures  # the public path took the one-face kernel

@@ -25,7 +25,7 @@ from ..lightspace import light_space, receiver_depth_at_tap, resolve_texel
 from ..depthformat import is_reversed
 from ..parallel import run_items
 from ..prefetch import prefetch
-from .receiver import (BiasSettings, Surfaces, bilinear_blend, bilinear_footprint, depth_test, key_passes,
+from .receiver import (BiasSettings, bilinear_blend, bilinear_footprint, depth_test, flat_surfaces, key_passes,
                        one_face_plane_receivers, one_face_receivers, plane_gradient, plane_receiver_row, receiver_at,
                        receiver_bias, receiver_row, surfaces)
 from .rows import row_function
@@ -162,9 +162,7 @@ def _one_face_rows(flat, light, depth_texels, settings, bias_settings, out, row_
 def _one_face_kernel(surf, light, depth_map, taps, settings, bias_settings, out, row_lo, row_hi):
     """:func:`_single_kernel` for a light with one face (spot, directional) and no receiver
     plane: a row's receivers are computed first, vectorised, then compared with their texels."""
-    flat = Surfaces(surf.position.reshape(surf.position.size), surf.geometric_normal.reshape(surf.geometric_normal.size),
-                    surf.mask.reshape(surf.mask.size))
-    _one_face_rows(flat, light, depth_map.reshape(depth_map.size), settings, bias_settings, out, row_lo, row_hi,
+    _one_face_rows(flat_surfaces(surf), light, depth_map.reshape(depth_map.size), settings, bias_settings, out, row_lo, row_hi,
                    receiver_row(out.shape[1]))
 
 
@@ -221,9 +219,7 @@ def _one_face_box_rows(flat, light, depth_texels, settings, bias_settings, out, 
 def _one_face_box_kernel(surf, light, depth_map, taps, settings, bias_settings, out, row_lo, row_hi):
     """:func:`_box_kernel` for a light with one face (spot, directional): a row's receivers and
     planes are computed first, vectorised, then filtered."""
-    flat = Surfaces(surf.position.reshape(surf.position.size), surf.geometric_normal.reshape(surf.geometric_normal.size),
-                    surf.mask.reshape(surf.mask.size))
-    _one_face_box_rows(flat, light, depth_map.reshape(depth_map.size), settings, bias_settings, out, row_lo, row_hi,
+    _one_face_box_rows(flat_surfaces(surf), light, depth_map.reshape(depth_map.size), settings, bias_settings, out, row_lo, row_hi,
                        plane_receiver_row(out.shape[1]), np.empty(max(settings.size, 1)))
 
 

@@ -178,6 +178,14 @@ def receiver_row(width):
 
 
 @njit(cache=True, inline="always")
+def flat_surfaces(surf):
+    """``surf`` (a :class:`Surfaces`) with each channel raveled (1-D views, C order), as the
+    one-face row functions read them."""
+    return Surfaces(surf.position.reshape(surf.position.size), surf.geometric_normal.reshape(surf.geometric_normal.size),
+                    surf.mask.reshape(surf.mask.size))
+
+
+@njit(cache=True, inline="always")
 def one_face_light(light, bias_settings):
     """What a row of :func:`one_face_receiver` reads of a one-face light, read once: its
     :func:`face_matrices`, resolution, texel_factor, whether it is directional, the direction
