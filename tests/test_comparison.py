@@ -90,6 +90,14 @@ def per_pixel(gb, sm, kernel=comparison._single_kernel, size=1, receiver_plane=F
     return out
 
 
+def one_face_case(doc, depth_format, seed, edges=False):
+    """The shadow map of scene ``doc`` in ``depth_format`` and a G-buffer of :func:`receivers`
+    (with ``edges``: some whose filters leave the map)."""
+    doc = {**doc, "light": {**doc["light"], "depth_format": depth_format}}
+    sm = sl.render_shadow_map(sl.scene_from_dict(doc))
+    return sm, receivers(doc["light"]["position"], np.random.default_rng(seed), sm=sm if edges else None)
+
+
 BIASES = [dict(constant_bias=0.0, slope_bias=0.0, max_bias=0.0), dict(constant_bias=0.002, slope_bias=0.0),
           dict(constant_bias=0.0005, slope_bias=0.004), dict(constant_bias=0.0002, slope_bias=0.001, slope_mode="tan"),
           dict(constant_bias=0.0005, slope_bias=0.002, normal_offset=1.5),
@@ -99,9 +107,7 @@ BIASES = [dict(constant_bias=0.0, slope_bias=0.0, max_bias=0.0), dict(constant_b
 @pytest.mark.parametrize("doc", [SPOT, DIRECTIONAL], ids=["spot", "directional"])
 @pytest.mark.parametrize("depth_format", ["float32", "float32_reversed"])
 def test_one_face_kernel_equals_the_per_pixel_kernel(doc, depth_format):
-    doc = {**doc, "light": {**doc["light"], "depth_format": depth_format}}
-    sm = sl.render_shadow_map(sl.scene_from_dict(doc))
-    gb = receivers(doc["light"]["position"], np.random.default_rng(7))
+    sm, gb = one_face_case(doc, depth_format, 7)
     for bias in BIASES:
         ours = sl.visibility(gb, sm, "bias", **bias)
         theirs = per_pixel(gb, sm, **bias)
@@ -129,9 +135,7 @@ def test_one_face_kernel_matches_the_naive_reference(doc):
 def test_one_face_box_kernel_equals_the_per_pixel_kernel(doc, depth_format):
     """PCF boxes of 3, 5 and 7 texels, with and without the receiver plane, including boxes
     partly off the map's border."""
-    doc = {**doc, "light": {**doc["light"], "depth_format": depth_format}}
-    sm = sl.render_shadow_map(sl.scene_from_dict(doc))
-    gb = receivers(doc["light"]["position"], np.random.default_rng(5), sm=sm)
+    sm, gb = one_face_case(doc, depth_format, 5, edges=True)
     partial = 0
     for size, plane in ((3, True), (5, False), (5, True), (7, True)):
         for bias in BIASES[1:]:
@@ -147,9 +151,7 @@ def test_one_face_box_kernel_equals_the_per_pixel_kernel(doc, depth_format):
 @pytest.mark.parametrize("depth_format", ["float32", "float32_reversed"])
 def test_one_face_second_depth_equals_the_per_pixel_kernel(doc, depth_format):
     """Woo's midpoint and Wang & Molnar's second depth, with and without a constant bias."""
-    doc = {**doc, "light": {**doc["light"], "depth_format": depth_format}}
-    sm = sl.render_shadow_map(sl.scene_from_dict(doc))
-    gb = receivers(doc["light"]["position"], np.random.default_rng(3))
+    sm, gb = one_face_case(doc, depth_format, 3)
     for variant in ("midpoint", "second"):
         for constant in (0.0, 0.002):
             ours = sl.visibility(gb, sm, "second_depth", variant=variant, constant_bias=constant)
