@@ -259,3 +259,23 @@ def naive_interpolate(triangle_id, triangles, corner_normals, view_from_world, c
         albedo = np.where(mask[..., None], np.asarray(albedos, dtype=np.float32)[mesh_id], np.float32(0.0))
         outputs += [mask, mesh_id, albedo.astype(np.float32)]
     return tuple(outputs), first_bad
+
+
+def naive_prefilter(a, width):
+    """Box blur of width ``width`` with edge clamping (np.pad), rows then columns."""
+    half = width // 2
+    p = np.pad(a, half, mode="edge")
+    rows = sum(p[:, k:k + a.shape[1]] for k in range(width)) / width
+    return sum(rows[k:k + a.shape[0], :] for k in range(width)) / width
+
+
+def naive_bilinear(m, u, v):
+    """Bilinear fetch at texel position (u, v) (centres at +0.5), corners clamped to the map."""
+    r = m.shape[0]
+    bu, bv = u - 0.5, v - 0.5
+    iu, iv = math.floor(bu), math.floor(bv)
+    fu, fv = bu - iu, bv - iv
+    def at(c, rr):
+        return m[min(max(rr, 0), r - 1), min(max(c, 0), r - 1)]
+    return ((at(iu, iv) * (1 - fu) + at(iu + 1, iv) * fu) * (1 - fv)
+            + (at(iu, iv + 1) * (1 - fu) + at(iu + 1, iv + 1) * fu) * fv)

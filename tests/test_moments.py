@@ -17,9 +17,16 @@ import pytest
 
 import shadowlab as sl
 from shadowlab import cli
-from shadowlab.core.techniques.moments import (MSM_BIAS_TARGET, _four_point_intensity, _three_point_intensity,
-                                               chebyshev_upper_bound, hamburger_roots, msm_intensity)
+from shadowlab.core.lightspace import light_space
+from shadowlab.core.parallel import run_items
+from shadowlab.core.techniques.filterable import chebyshev_upper_bound
+from shadowlab.core.techniques.moments import (EVSM2, EVSM4, MSM, MSM_BIAS_TARGET, MomentSettings,
+                                               _four_point_intensity, _moments_kernel, _one_face_moments_kernel,
+                                               _three_point_intensity, hamburger_roots, moment_maps, msm_intensity)
+from shadowlab.core.techniques.receiver import surfaces
 from shadowlab.vocab.errors import ParameterError
+from naive import naive_bilinear, naive_prefilter
+from one_face import DIRECTIONAL, SPOT, one_face_case
 
 SCENE = {
     "camera": {"eye": [0.5, 6.0, 5.0], "target": [0, 0, 0], "width": 48, "height": 36},
@@ -126,26 +133,6 @@ def test_chebyshev_bound_and_light_bleeding_reduction_formula():
 # the whole technique against a naive NumPy implementation
 
 
-def naive_prefilter(a, width):
-    """Box blur of width ``width`` with edge clamping (np.pad), rows then columns."""
-    half = width // 2
-    p = np.pad(a, half, mode="edge")
-    rows = sum(p[:, k:k + a.shape[1]] for k in range(width)) / width
-    return sum(rows[k:k + a.shape[0], :] for k in range(width)) / width
-
-
-def naive_bilinear(m, u, v):
-    """Bilinear fetch at texel position (u, v) (centres at +0.5), corners clamped to the map."""
-    r = m.shape[0]
-    bu, bv = u - 0.5, v - 0.5
-    iu, iv = math.floor(bu), math.floor(bv)
-    fu, fv = bu - iu, bv - iv
-    def at(c, rr):
-        return m[min(max(rr, 0), r - 1), min(max(c, 0), r - 1)]
-    return ((at(iu, iv) * (1 - fu) + at(iu + 1, iv) * fu) * (1 - fv)
-            + (at(iu, iv + 1) * (1 - fu) + at(iu + 1, iv + 1) * fu) * fv)
-
-
 def naive_msm_intensity(b, xf, alpha):
     b = (1 - alpha) * np.asarray(b) + alpha * np.asarray(MSM_BIAS_TARGET)
     hankel = np.array([[1, b[0], b[1]], [b[0], b[1], b[2]], [b[1], b[2], b[3]]])
@@ -213,6 +200,43 @@ def test_moment_techniques_match_a_naive_numpy_implementation(technique, buffers
     assert ((ours > 0.5) != (naive > 0.5)).sum() == 0
     np.testing.assert_allclose(ours, naive, atol=2e-4)
     assert (ours < 0.5).sum() > 20, "the scene must have shadow"
+
+
+# Every parameter given, so the settings the per-pixel kernel gets are these.
+MOMENT_SETTINGS = [
+    ("evsm2", dict(blur=3, filter="box", positive_exponent=20.0, min_variance=1e-5, light_bleed_reduction=0.1)),
+    ("evsm4", dict(blur=5, filter="gaussian", positive_exponent=30.0, negative_exponent=8.0, min_variance=1e-6,
+                   light_bleed_reduction=0.3)),
+    ("msm", dict(blur=5, filter="box", variant="hamburger", moment_bias=3e-5, depth_bias=0.002)),
+    ("msm", dict(blur=3, filter="gaussian", variant="hausdorff", moment_bias=1e-4, depth_bias=0.0)),
+]
+
+
+def moment_settings(technique, p):
+    """The MomentSettings that ``technique`` builds from parameters ``p``."""
+    if technique == "msm":
+        return MomentSettings(MSM, 0.0, 0.0, 0.0, 0.0, p["moment_bias"], p["depth_bias"], p["variant"] == "hausdorff")
+    return MomentSettings(EVSM2 if technique == "evsm2" else EVSM4, p["positive_exponent"],
+                          p.get("negative_exponent", 0.0), p["min_variance"], p["light_bleed_reduction"], 0.0, 0.0,
+                          False)
+
+
+@pytest.mark.parametrize("doc", [SPOT, DIRECTIONAL], ids=["spot", "directional"])
+@pytest.mark.parametrize("technique, params", MOMENT_SETTINGS,
+                         ids=["evsm2", "evsm4", "msm-hamburger", "msm-hausdorff"])
+def test_one_face_kernel_equals_the_per_pixel_kernel(doc, technique, params):
+    """Under a spot or directional light a row's receivers are computed first, vectorised
+    (moments._one_face_moments_kernel); the point lights' per-pixel kernel gives the same bits,
+    footprints partly off the map included."""
+    sm, gb = one_face_case(doc, "float32", 13, edges=True)
+    ours = sl.visibility(gb, sm, technique, **params)
+    settings = moment_settings(technique, params)
+    maps = moment_maps(sm, settings.method, params["blur"], params["filter"], settings.positive, settings.negative)
+    theirs = np.empty(gb.mask.shape, np.float32)
+    run_items(_moments_kernel, theirs.shape[0], surfaces(gb), light_space(sm), maps, settings, theirs)
+    np.testing.assert_array_equal(ours, theirs)
+    assert _one_face_moments_kernel.signatures  # the public path took the one-face kernel
+    assert np.count_nonzero(ours < 0.5) > 0 and np.count_nonzero((ours > 0.0) & (ours < 1.0)) > 0
 
 
 def test_evsm4_is_never_brighter_than_evsm2(buffers):

@@ -12,10 +12,12 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from ...vocab.constants import LIGHT_TYPE_CODES, POINT
 from ..lightspace import light_space, locate_texel
 from ..parallel import run_items
-from .receiver import bilinear_blend, bilinear_footprint, footprint_corner, footprint_on_face, receiver_at, surfaces
-from .rows import cold_function, row_function
+from .receiver import (bilinear_blend, bilinear_footprint, flat_surfaces, footprint_corner, footprint_on_face,
+                       linear_receiver_row, one_face_linear_receivers, receiver_at, surfaces)
+from .rows import cold_function, device_function, row_function
 
 VSM, ESM = 0, 1
 # Channel indices as int64, not literals (a literal argument compiles its own specialisation).
@@ -121,6 +123,25 @@ def _bilinear(maps, light, face, u, v, channel):
 bilinear_fetch = _bilinear
 
 
+@njit(cache=True)
+def chebyshev_upper_bound(mean, second, t, min_variance, bleed):
+    """One-sided Chebyshev bound P(z >= t) <= s^2 / (s^2 + (t - mean)^2) for t > mean (else 1),
+    s^2 = max(second - mean^2, min_variance), then the light-bleeding reduction by ``bleed``."""
+    if t <= mean:
+        return 1.0
+    variance = max(second - mean * mean, min_variance)
+    delta = t - mean
+    p = variance / (variance + delta * delta)
+    return min(max((p - bleed) / (1.0 - bleed), 0.0), 1.0)
+
+
+@njit(cache=True, inline="always")
+def _esm_visibility(settings, t, e):
+    """ESM visibility at normalised depth ``t``: the map stores e = exp(c (z_occ - 1)), so
+    vis = exp(c (z_occ - t)), clamped to 1."""
+    return min(e * math.exp(settings.exponent * (1.0 - t)), 1.0)
+
+
 @row_function
 def _filterable_row(surf, light, maps, settings, row, out):
     """VSM or ESM visibility of pixel row ``row`` (int64) into ``out[row]``."""
@@ -133,19 +154,11 @@ def _filterable_row(surf, light, maps, settings, row, out):
             continue
         t = min(max((r.linear - near) / (far - near), 0.0), 1.0)
         if settings.method == VSM:
-            mean = _bilinear(maps, light, r.face, r.u, r.v, CHANNEL_0)
-            second = _bilinear(maps, light, r.face, r.u, r.v, CHANNEL_1)
-            if t <= mean:
-                vis = 1.0
-            else:
-                variance = max(second - mean * mean, settings.min_variance)
-                delta = t - mean
-                p = variance / (variance + delta * delta)
-                vis = min(max((p - settings.bleed) / (1.0 - settings.bleed), 0.0), 1.0)
+            vis = chebyshev_upper_bound(_bilinear(maps, light, r.face, r.u, r.v, CHANNEL_0),
+                                        _bilinear(maps, light, r.face, r.u, r.v, CHANNEL_1), t, settings.min_variance,
+                                        settings.bleed)
         else:
-            # The map stores exp(c * (z_occ - 1)); vis = exp(c (z_occ - t)) clamped to 1.
-            e = _bilinear(maps, light, r.face, r.u, r.v, CHANNEL_0)
-            vis = min(e * math.exp(settings.exponent * (1.0 - t)), 1.0)
+            vis = _esm_visibility(settings, t, _bilinear(maps, light, r.face, r.u, r.v, CHANNEL_0))
         out[row, col] = vis
 
 
@@ -157,11 +170,67 @@ def _filterable_kernel(surf, light, maps, settings, out, row_lo, row_hi):
         _filterable_row(surf, light, maps, settings, row, out)
 
 
+@device_function
+def one_face_bilinear(texels, channel, resolution, u, v):
+    """:func:`_bilinear` on a one-face light's map, ``texels`` (C, R R) its channels raveled:
+    a footprint partly off the map takes each corner's nearest edge texel, as
+    :func:`_bilinear_across_faces` does there, with the same weights in the same order."""
+    iu, iv, fu, fv = bilinear_footprint(u, v)
+    if footprint_on_face(iu, iv, resolution):
+        t = int(iv) * resolution + int(iu)
+        return bilinear_blend(texels[channel, t], texels[channel, t + 1], texels[channel, t + resolution],
+                              texels[channel, t + resolution + 1], fu, fv)
+    acc = 0.0
+    total = 0.0
+    for corner in range(4):
+        cu, cv, w = footprint_corner(corner, iu, iv, fu, fv)
+        acc += w * texels[channel, min(max(int(cv), 0), resolution - 1) * resolution +
+                          min(max(int(cu), 0), resolution - 1)]
+        total += w
+    return acc / total
+
+
+@row_function
+def _one_face_filterable_row(texels, rec, settings, near, far, resolution, row, out):
+    """:func:`_filterable_row` of a one-face light from the row's receivers ``rec``
+    (:class:`~.receiver.LinearReceiverRow`) and the maps' channels raveled (``texels``)."""
+    for col in range(out.shape[1]):
+        if not rec.inside[col]:
+            out[row, col] = 1.0
+            continue
+        u, v = rec.u[col], rec.v[col]
+        t = min(max((rec.linear[col] - near) / (far - near), 0.0), 1.0)
+        if settings.method == VSM:
+            vis = chebyshev_upper_bound(one_face_bilinear(texels, CHANNEL_0, resolution, u, v),
+                                        one_face_bilinear(texels, CHANNEL_1, resolution, u, v), t,
+                                        settings.min_variance, settings.bleed)
+        else:
+            vis = _esm_visibility(settings, t, one_face_bilinear(texels, CHANNEL_0, resolution, u, v))
+        out[row, col] = vis
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _one_face_filterable_rows(flat, light, texels, settings, out, row_lo, row_hi, rec):
+    """:func:`_one_face_filterable_kernel` over rows [row_lo, row_hi) with its scratch."""
+    for row in range(row_lo, row_hi):
+        one_face_linear_receivers(flat, light, row, rec)
+        _one_face_filterable_row(texels, rec, settings, light.near, light.far, light.resolution, row, out)
+
+
+@njit(cache=True, nogil=True)
+def _one_face_filterable_kernel(surf, light, maps, settings, out, row_lo, row_hi):
+    """:func:`_filterable_kernel` for a light with one face (spot, directional): a row's
+    receivers first, vectorised (receiver.one_face_linear_receivers), then their fetches. It
+    compiles none of the cube-face crossing the per-pixel kernel carries."""
+    _one_face_filterable_rows(flat_surfaces(surf), light, maps.reshape(maps.shape[0], maps.shape[2] * maps.shape[3]),
+                              settings, out, row_lo, row_hi, linear_receiver_row(out.shape[1]))
+
+
 def filterable_visibility(gb, sm, maps, settings: FilterableSettings) -> np.ndarray:
     """(H, W) float32 visibility from prefiltered (C, F, R, R) float64 ``maps``."""
     out = np.empty(gb.mask.shape, dtype=np.float32)
-    run_items(_filterable_kernel, out.shape[0], surfaces(gb), light_space(sm), np.ascontiguousarray(maps), settings,
-              out)
+    kernel = _filterable_kernel if LIGHT_TYPE_CODES[sm.light_type] == POINT else _one_face_filterable_kernel
+    run_items(kernel, out.shape[0], surfaces(gb), light_space(sm), np.ascontiguousarray(maps), settings, out)
     return out
 
 

@@ -28,11 +28,13 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from ...vocab.constants import LIGHT_TYPE_CODES, POINT
 from ...vocab.errors import ParameterError
 from ..lightspace import light_space
 from ..parallel import run_items
-from .filterable import CHANNEL_0, CHANNEL_1, CHANNEL_2, CHANNEL_3, bilinear_fetch, normalized_depth, prefilter
-from .receiver import receiver_at, surfaces
+from .filterable import (CHANNEL_0, CHANNEL_1, CHANNEL_2, CHANNEL_3, bilinear_fetch, chebyshev_upper_bound,
+                         normalized_depth, one_face_bilinear, prefilter)
+from .receiver import flat_surfaces, linear_receiver_row, one_face_linear_receivers, receiver_at, surfaces
 from .rows import row_function
 
 EVSM2, EVSM4, MSM = 0, 1, 2
@@ -55,18 +57,6 @@ class MomentSettings(NamedTuple):
     moment_bias: float
     depth_bias: float
     hausdorff: bool
-
-
-@njit(cache=True)
-def chebyshev_upper_bound(mean, second, t, min_variance, bleed):
-    """One-sided Chebyshev bound P(z >= t) <= s^2 / (s^2 + (t - mean)^2) for t > mean (else 1),
-    s^2 = max(second - mean^2, min_variance), then the light-bleeding reduction by ``bleed``."""
-    if t <= mean:
-        return 1.0
-    variance = max(second - mean * mean, min_variance)
-    delta = t - mean
-    p = variance / (variance + delta * delta)
-    return min(max((p - bleed) / (1.0 - bleed), 0.0), 1.0)
 
 
 @njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
@@ -156,39 +146,40 @@ def msm_intensity(b1, b2, b3, b4, xf, moment_bias, hausdorff):
     return min(max(g, 0.0), 1.0)
 
 
+@njit(cache=True, inline="always")
+def _moment_visibility(settings, t, b0, b1, b2, b3):
+    """EVSM or MSM visibility of a receiver at normalised depth ``t`` from the fetched moments
+    b0..b3 (channels 2 and 3 only read by EVSM4 and MSM)."""
+    if settings.method == MSM:
+        xf = 2.0 * (t - settings.depth_bias) - 1.0
+        return 1.0 - msm_intensity(b0, b1, b2, b3, xf, settings.moment_bias, settings.hausdorff)
+    x = 2.0 * t - 1.0
+    e = math.exp(settings.positive * x)
+    slope = 2.0 * settings.positive * e  # de/dt
+    vis = chebyshev_upper_bound(b0, b1, e, settings.min_variance * slope * slope, settings.bleed)
+    if settings.method == EVSM4:
+        n = -math.exp(-settings.negative * x)
+        slope = -2.0 * settings.negative * n  # dn/dt > 0
+        vis = min(vis, chebyshev_upper_bound(b2, b3, n, settings.min_variance * slope * slope, settings.bleed))
+    return vis
+
+
 @row_function
 def _moments_row(surf, light, maps, settings, row, out):
     """EVSM or MSM visibility of pixel row ``row`` (int64) into ``out[row]``."""
     width = surf.mask.shape[1]
     near, far = light.near, light.far
+    four = maps.shape[0] == 4
     for col in range(width):
         r = receiver_at(surf, light, row, col, 0.0)
         if not r.inside:
             out[row, col] = 1.0
             continue
         t = min(max((r.linear - near) / (far - near), 0.0), 1.0)
-        if settings.method == MSM:
-            xf = 2.0 * (t - settings.depth_bias) - 1.0
-            g = msm_intensity(bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_0),
-                              bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_1),
-                              bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_2),
-                              bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_3),
-                              xf, settings.moment_bias, settings.hausdorff)
-            out[row, col] = 1.0 - g
-            continue
-        x = 2.0 * t - 1.0
-        e = math.exp(settings.positive * x)
-        slope = 2.0 * settings.positive * e  # de/dt
-        vis = chebyshev_upper_bound(bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_0),
-                                    bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_1), e,
-                                    settings.min_variance * slope * slope, settings.bleed)
-        if settings.method == EVSM4:
-            n = -math.exp(-settings.negative * x)
-            slope = -2.0 * settings.negative * n  # dn/dt > 0
-            vis = min(vis, chebyshev_upper_bound(bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_2),
-                                                 bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_3), n,
-                                                 settings.min_variance * slope * slope, settings.bleed))
-        out[row, col] = vis
+        b2 = bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_2) if four else 0.0
+        b3 = bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_3) if four else 0.0
+        out[row, col] = _moment_visibility(settings, t, bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_0),
+                                           bilinear_fetch(maps, light, r.face, r.u, r.v, CHANNEL_1), b2, b3)
 
 
 @njit(cache=True, nogil=True, _nrt=False)
@@ -197,6 +188,39 @@ def _moments_kernel(surf, light, maps, settings, out, row_lo, row_hi):
     by :func:`_moments_row` (shadowlab.core.techniques.rows)."""
     for row in range(row_lo, row_hi):
         _moments_row(surf, light, maps, settings, row, out)
+
+
+@row_function
+def _one_face_moments_row(texels, rec, settings, near, far, resolution, row, out):
+    """:func:`_moments_row` of a one-face light from the row's receivers ``rec``
+    (:class:`~.receiver.LinearReceiverRow`) and the maps' channels raveled (``texels``)."""
+    four = texels.shape[0] == 4
+    for col in range(out.shape[1]):
+        if not rec.inside[col]:
+            out[row, col] = 1.0
+            continue
+        u, v = rec.u[col], rec.v[col]
+        t = min(max((rec.linear[col] - near) / (far - near), 0.0), 1.0)
+        b2 = one_face_bilinear(texels, CHANNEL_2, resolution, u, v) if four else 0.0
+        b3 = one_face_bilinear(texels, CHANNEL_3, resolution, u, v) if four else 0.0
+        out[row, col] = _moment_visibility(settings, t, one_face_bilinear(texels, CHANNEL_0, resolution, u, v),
+                                           one_face_bilinear(texels, CHANNEL_1, resolution, u, v), b2, b3)
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _one_face_moments_rows(flat, light, texels, settings, out, row_lo, row_hi, rec):
+    """:func:`_one_face_moments_kernel` over rows [row_lo, row_hi) with its scratch."""
+    for row in range(row_lo, row_hi):
+        one_face_linear_receivers(flat, light, row, rec)
+        _one_face_moments_row(texels, rec, settings, light.near, light.far, light.resolution, row, out)
+
+
+@njit(cache=True, nogil=True)
+def _one_face_moments_kernel(surf, light, maps, settings, out, row_lo, row_hi):
+    """:func:`_moments_kernel` for a light with one face (spot, directional), as
+    filterable._one_face_filterable_kernel: a row's receivers first, vectorised, then their fetches."""
+    _one_face_moments_rows(flat_surfaces(surf), light, maps.reshape(maps.shape[0], maps.shape[2] * maps.shape[3]),
+                           settings, out, row_lo, row_hi, linear_receiver_row(out.shape[1]))
 
 
 def moment_maps(sm, method: int, blur: int, filter: str, positive: float = 0.0, negative: float = 0.0) -> np.ndarray:
@@ -223,7 +247,8 @@ def moment_visibility(gb, sm, maps: np.ndarray, settings: MomentSettings) -> np.
     if maps.ndim != 4 or maps.shape[0] != channels or maps.shape[1:] != sm.depth.shape:
         raise ParameterError(f"moment maps must be ({channels},) + {sm.depth.shape}, got {maps.shape}")
     out = np.empty(gb.mask.shape, dtype=np.float32)
-    run_items(_moments_kernel, out.shape[0], surfaces(gb), light_space(sm), np.ascontiguousarray(maps, dtype=np.float64),
+    kernel = _moments_kernel if LIGHT_TYPE_CODES[sm.light_type] == POINT else _one_face_moments_kernel
+    run_items(kernel, out.shape[0], surfaces(gb), light_space(sm), np.ascontiguousarray(maps, dtype=np.float64),
               settings, out)
     return out
 

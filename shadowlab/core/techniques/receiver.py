@@ -244,6 +244,43 @@ def one_face_receivers(flat, light, bias_settings, reversed_z, row, rec):
         rec.texel[col] = np.int32(v) * np.int32(resolution) + np.int32(u) if inside else np.int32(-1)
 
 
+class LinearReceiverRow(NamedTuple):
+    """The receivers of one camera row of a one-face light without normal offset, for the
+    filterable maps (W,) each: inside (bool) as :class:`Receiver`'s; u, v its map position
+    (texels) and linear its linear light depth (world units)."""
+
+    inside: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    linear: np.ndarray
+
+
+@njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+def linear_receiver_row(width):
+    """An empty :class:`LinearReceiverRow` for rows of ``width`` pixels."""
+    return LinearReceiverRow(np.empty(width, np.bool_), np.empty(width), np.empty(width), np.empty(width))
+
+
+@row_function
+def one_face_linear_receivers(flat, light, row, rec):
+    """Fill ``rec`` (a :class:`LinearReceiverRow`) with the receivers of camera row ``row`` of
+    a one-face light: :func:`receiver_at` without normal offset (the lookup point is the
+    surface point), by the same float64 operations, four pixels per AVX2 instruction."""
+    view, proj = face_matrices(light, np.int64(0))
+    resolution = light.resolution
+    position = flat.position
+    width = rec.u.shape[0]
+    first = np.uint64(row) * np.uint64(width)
+    for col in range(width):
+        pixel = first + np.uint64(col)
+        b = pixel * np.uint64(3)
+        u, v, d, lin, ok = project_with(view, proj, resolution, np.float64(position[b]),
+                                        np.float64(position[b + np.uint64(1)]), np.float64(position[b + np.uint64(2)]))
+        rec.inside[col] = flat.mask[pixel] & ok & (0.0 <= d) & (d <= 1.0) & (0.0 <= u) & (u < resolution) & \
+            (0.0 <= v) & (v < resolution)
+        rec.u[col], rec.v[col], rec.linear[col] = u, v, lin
+
+
 class PlaneReceiverRow(NamedTuple):
     """The receivers of one camera row with their tangent planes (one-face light), (W,) each:
     texel as in :class:`ReceiverRow`; u, v, depth, bias as in :class:`Receiver` and

@@ -36,7 +36,9 @@ Why (measured on the vsm and pcss kernels; the numbers are in the commits that i
   ``inline="always"`` inlines the IR instead, which Numba re-types at every call site of
   every kernel; but in the tightest loops the LLVM-inlined helper measured 3-5 % slower than
   the IR-inlined one (it is optimised on its own before it is inlined), so the receiver and
-  the bilinear fetch of vsm/esm/moments/second_depth stay ``inline="always"``.
+  the per-pixel kernels' bilinear fetch (vsm/esm/moments/second_depth) stay ``inline="always"``.
+  The one-face kernels' fetch (``filterable.one_face_bilinear``) is a device function: it
+  measured as fast as inlined, and the first vsm's kernel compiled in 3.7 s instead of 5.6 s.
 * A jitted call with an int or bool literal argument (``f(x, 0)``, ``f(x, False)``) compiles
   a specialisation for that literal: pass an ``np.int64`` / ``np.bool_`` constant or a variable.
 """
