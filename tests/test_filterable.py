@@ -47,17 +47,25 @@ def per_pixel(gb, sm, technique, params):
     return out
 
 
+def light_coordinates(sm, p):
+    """(u, v, window depth, normalised linear depth t, inside) of world point ``p`` in a
+    one-face map, with NumPy matrices."""
+    q = np.append(np.asarray(p, dtype=np.float64), 1.0)
+    c = sm.light_proj @ sm.light_view[0] @ q
+    if c[3] <= 0:
+        return 0.0, 0.0, 0.0, 0.0, False
+    r = sm.resolution
+    u, v, d = (c[0] / c[3] + 1) * 0.5 * r, (1 - c[1] / c[3]) * 0.5 * r, 0.5 * c[2] / c[3] + 0.5
+    t = min(max((-(sm.light_view[0] @ q)[2] - sm.near) / (sm.far - sm.near), 0.0), 1.0)
+    return u, v, d, t, bool(0 <= u < r and 0 <= v < r and 0 <= d <= 1)
+
+
 def off_map_footprints(gb, sm):
     """How many receivers inside the light's frustum have a bilinear footprint that leaves the map."""
-    m = sm.light_proj @ sm.light_view[0]
     r, count = sm.resolution, 0
-    for p in gb.position[gb.mask].astype(np.float64):
-        c = m @ np.append(p, 1.0)
-        if c[3] <= 0:
-            continue
-        u, v, d = (c[0] / c[3] + 1) * 0.5 * r, (1 - c[1] / c[3]) * 0.5 * r, 0.5 * c[2] / c[3] + 0.5
-        if 0 <= u < r and 0 <= v < r and 0 <= d <= 1 and not (1.0 <= u < r - 1.0 and 1.0 <= v < r - 1.0):
-            count += 1
+    for p in gb.position[gb.mask]:
+        u, v, d, t, inside = light_coordinates(sm, p)
+        count += inside and not (1.0 <= u < r - 1.0 and 1.0 <= v < r - 1.0)
     return count
 
 
@@ -80,18 +88,11 @@ def naive_vsm(gb, sm, blur, min_variance, bleed):
     z = np.where(np.isfinite(sm.linear_depth[0]),
                  np.clip((sm.linear_depth[0].astype(np.float64) - sm.near) / (sm.far - sm.near), 0, 1), 1.0)
     mean_map, second_map = naive_prefilter(z, blur), naive_prefilter(z * z, blur)
-    m = sm.light_proj @ sm.light_view[0]
-    r = sm.resolution
     out = np.ones(gb.mask.shape)
     for row, col in zip(*np.nonzero(gb.mask)):
-        p = np.append(gb.position[row, col].astype(np.float64), 1.0)
-        c = m @ p
-        if c[3] <= 0:
+        u, v, d, t, inside = light_coordinates(sm, gb.position[row, col])
+        if not inside:
             continue
-        u, v, d = (c[0] / c[3] + 1) * 0.5 * r, (1 - c[1] / c[3]) * 0.5 * r, 0.5 * c[2] / c[3] + 0.5
-        if not (0 <= u < r and 0 <= v < r and 0 <= d <= 1):
-            continue
-        t = float(np.clip((-(sm.light_view[0] @ p)[2] - sm.near) / (sm.far - sm.near), 0, 1))
         mean, second = naive_bilinear(mean_map, u, v), naive_bilinear(second_map, u, v)
         if t > mean:
             var = max(second - mean * mean, min_variance)
@@ -119,19 +120,12 @@ def test_one_face_esm_matches_its_closed_form_on_a_uniform_map():
     uniform = dataclasses.replace(sm, linear_depth=linear)
     c = 30.0
     ours = sl.visibility(gb, uniform, "esm", blur=3, filter="box", exponent=c)
-    m = sm.light_proj @ sm.light_view[0]
-    r = sm.resolution
     checked = 0
     for row, col in zip(*np.nonzero(gb.mask)):
-        p = np.append(gb.position[row, col].astype(np.float64), 1.0)
-        q = m @ p
-        if q[3] <= 0:
-            continue
-        u, v, d = (q[0] / q[3] + 1) * 0.5 * r, (1 - q[1] / q[3]) * 0.5 * r, 0.5 * q[2] / q[3] + 0.5
-        if not (0 <= u < r and 0 <= v < r and 0 <= d <= 1):
+        u, v, d, t, inside = light_coordinates(sm, gb.position[row, col])
+        if not inside:
             assert ours[row, col] == 1.0
             continue
-        t = min(max((-(sm.light_view[0] @ p)[2] - sm.near) / (sm.far - sm.near), 0.0), 1.0)
         assert ours[row, col] == pytest.approx(min(math.exp(c * (z_occ - t)), 1.0), rel=1e-5, abs=1e-6)
         checked += 1
     assert checked > 100
