@@ -199,6 +199,13 @@ def one_face_light(light, bias_settings):
 
 
 @njit(cache=True, inline="always")
+def one_face_inside(covered, ok, u, v, d, resolution):
+    """:class:`Receiver`'s ``inside`` for a one-face light: covered, in front of the light,
+    :func:`in_depth_range` and on the map, with & for and (no branch: the row vectorises)."""
+    return covered & ok & (0.0 <= d) & (d <= 1.0) & (0.0 <= u) & (u < resolution) & (0.0 <= v) & (v < resolution)
+
+
+@njit(cache=True, inline="always")
 def one_face_receiver(flat, lit, bias_settings, pixel):
     """The receiver at flat pixel ``pixel`` (uint64) of a one-face light ``lit``
     (:func:`one_face_light`): (inside, u, v, depth, bias, q, n), the values of
@@ -213,9 +220,7 @@ def one_face_receiver(flat, lit, bias_settings, pixel):
     ox, oy, oz = offset_point(x, y, z, nx, ny, nz, normal_offset, offset_texel(directional, texel_factor, lin))
     qx, qy, qz = (ox, oy, oz) if normal_offset > 0.0 else (x, y, z)
     u, v, d, lin, ok = project_with(view, proj, resolution, qx, qy, qz)
-    # in_depth_range and the map's bounds, with & for and: no branch.
-    inside = flat.mask[pixel] & ok & (0.0 <= d) & (d <= 1.0) & (0.0 <= u) & (u < resolution) & (0.0 <= v) \
-        & (v < resolution)
+    inside = one_face_inside(flat.mask[pixel], ok, u, v, d, resolution)
     dx, dy, dz = towards[0] - x, towards[1] - y, towards[2] - z
     n = math.sqrt(dx * dx + dy * dy + dz * dz)
     # light_direction, as selects.
@@ -276,8 +281,7 @@ def one_face_linear_receivers(flat, light, row, rec):
         b = pixel * np.uint64(3)
         u, v, d, lin, ok = project_with(view, proj, resolution, np.float64(position[b]),
                                         np.float64(position[b + np.uint64(1)]), np.float64(position[b + np.uint64(2)]))
-        rec.inside[col] = flat.mask[pixel] & ok & (0.0 <= d) & (d <= 1.0) & (0.0 <= u) & (u < resolution) & \
-            (0.0 <= v) & (v < resolution)
+        rec.inside[col] = one_face_inside(flat.mask[pixel], ok, u, v, d, resolution)
         rec.u[col], rec.v[col], rec.linear[col] = u, v, lin
 
 
